@@ -3,7 +3,7 @@
 Output directory (written atomically, see :class:`analyzer.report.atomic.OutputDir`)::
 
     candidates.geojson  candidates.csv  events.geojson  detections.parquet  tracks.parquet  telemetry.parquet
-    clips/rank-NN.mp4   thumbs/rank-NN.png   run.json
+    reid.parquet (with [reid] on)   clips/rank-NN.mp4   thumbs/rank-NN.png   run.json
 """
 
 from __future__ import annotations
@@ -130,6 +130,10 @@ def run_mission(
 
         t0 = time.perf_counter()
         person_ids = _relink(cfg, observations, collector)
+        if collector is not None:  # what the relink compared, for evaluate's retrieval scores
+            from analyzer.reid.store import write_descriptors
+
+            write_descriptors(tmp / "reid.parquet", collector.descriptors())
         mission_clock["reid"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
@@ -166,6 +170,8 @@ def run_mission(
         if person_ids is not None:
             ids = person_ids[["video", "track_id", "fragment_id", "person_id"]]
             run_doc["reid"] = {"persons": int(ids["person_id"].nunique()), "tracks": ids.to_dict("records")}
+        if collector is not None:
+            run_doc["outputs"] = sorted([*run_doc["outputs"], "reid.parquet"])
         from analyzer.report.runinfo import write_run_json
 
         write_run_json(tmp / "run.json", run_doc)
@@ -224,29 +230,26 @@ def _write_media(
         return candidates
     from dataclasses import replace
 
-    from analyzer.report.clips import write_candidate_media
+    from analyzer.report.clips import render_video_media
 
     by_name = {r.name: r for r in results}
-    out = []
-    for cand in candidates:
-        if cand.rank > output.max_clips:
-            out.append(cand)
-            continue
-        r = by_name[cand.video]
-        max_frames = int(output.clip_max_s * (r.stats.get("fps") or 30.0))
-        clip, thumb = write_candidate_media(
+    media: dict[int, tuple[str, str]] = {}  # rank -> (clip, thumbnail)
+    for name in dict.fromkeys(c.video for c in candidates if c.rank <= output.max_clips):
+        r = by_name[name]
+        mine = [c for c in candidates if c.video == name and c.rank <= output.max_clips]
+        done = render_video_media(  # one read of the video for all of its clips
             tmp,
             r.sortie.video,
-            cand,
-            observations[observations["video"] == cand.video],
+            mine,
+            observations[observations["video"] == name],
             clips=output.clips,
             thumbnails=output.thumbnails,
-            max_frames=max_frames,
+            max_frames=int(output.clip_max_s * (r.stats.get("fps") or 30.0)),
             pad_s=0.0,  # the candidate's span is already padded by the rank stage
             source_params=cfg_source,
         )
-        out.append(replace(cand, clip=clip or "", thumbnail=thumb or ""))
-    return out
+        media.update((c.rank, (m.clip or "", m.thumbnail or "")) for c, m in zip(mine, done, strict=True))
+    return [replace(c, clip=media[c.rank][0], thumbnail=media[c.rank][1]) if c.rank in media else c for c in candidates]
 
 
 def _write_reports(

@@ -33,6 +33,8 @@ THUMB_CONTEXT = 4.0  # crop side = this x the box's larger side ...
 THUMB_MIN_CROP_PX = 48  # ... but at least this many source pixels
 FALLBACK_FPS = 10.0  # output rate when neither the container nor the table gives one
 CAPTION_BAND_PX = 22
+DEFAULT_MAX_OPEN_CLIPS = 8  # libx264 encoders running at once while the video is read (~10 MB of memory each)
+READ_THROUGH_GAP_S = 2.0  # spans closer than this are read as one, decoding the gap instead of seeking
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 FONT_SCALE = 0.45
 HIGHLIGHT_BGR = (0, 200, 255)  # the candidate's tracks (amber)
@@ -104,30 +106,38 @@ def _caption(c: Candidate) -> str:
     return f"rank {c.rank}  {c.video}  {c.t_start_ns / 1e9:.1f}-{c.t_end_ns / 1e9:.1f} s  {where}{unc}"
 
 
+class ClipCanvas:
+    """One clip's frame buffer: the caption band is drawn once, each frame's (enlarged) image is copied below it
+    and annotated in place, so rendering a frame allocates nothing. ``width``/``height`` may exceed the content
+    by a pixel (yuv420p needs even sizes); the margin stays black."""
+
+    def __init__(self, image_shape: tuple[int, ...], scale: int, caption: str, width: int, height: int) -> None:
+        self.scale = scale
+        self.h, self.w = image_shape[0] * scale, image_shape[1] * scale
+        self.pixels = np.zeros((height, width, 3), np.uint8)
+        band = self.pixels[:CAPTION_BAND_PX, : self.w]
+        cv2.putText(band, caption, (4, CAPTION_BAND_PX - 7), FONT, FONT_SCALE, TEXT_BGR, 1, cv2.LINE_AA)
+        self.image = self.pixels[CAPTION_BAND_PX : CAPTION_BAND_PX + self.h, : self.w]
+
+    def render(self, image: np.ndarray, overlay: TrackOverlay, index: int, t_s: float) -> np.ndarray:
+        """The annotated clip frame (the canvas itself: valid until the next call)."""
+        if self.scale > 1:
+            self.image[...] = cv2.resize(image, None, fx=self.scale, fy=self.scale, interpolation=cv2.INTER_NEAREST)
+        else:
+            self.image[...] = image
+        _draw_boxes(self.image, overlay, index, self.scale)
+        stamp = f"frame {index}" + (f"  {t_s:.2f} s" if math.isfinite(t_s) else "")
+        (tw, _), _ = cv2.getTextSize(stamp, FONT, FONT_SCALE, 1)
+        cv2.putText(self.image, stamp, (self.w - tw - 4, self.h - 6), FONT, FONT_SCALE, TEXT_BGR, 1, cv2.LINE_AA)
+        return self.pixels
+
+
 def render_frame(
     image: np.ndarray, overlay: TrackOverlay, index: int, t_s: float, caption: str, scale: int
 ) -> np.ndarray:
-    """The annotated clip frame: enlarged image with boxes under a caption band."""
-    if scale > 1:
-        image = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
-    else:
-        image = image.copy()
-    _draw_boxes(image, overlay, index, scale)
-    band = np.zeros((CAPTION_BAND_PX, image.shape[1], 3), np.uint8)
-    cv2.putText(band, caption, (4, CAPTION_BAND_PX - 7), FONT, FONT_SCALE, TEXT_BGR, 1, cv2.LINE_AA)
-    stamp = f"frame {index}" + (f"  {t_s:.2f} s" if math.isfinite(t_s) else "")
-    (tw, _), _ = cv2.getTextSize(stamp, FONT, FONT_SCALE, 1)
-    cv2.putText(
-        image,
-        stamp,
-        (image.shape[1] - tw - 4, image.shape[0] - 6),
-        FONT,
-        FONT_SCALE,
-        TEXT_BGR,
-        1,
-        cv2.LINE_AA,
-    )
-    return np.vstack([band, image])
+    """The annotated clip frame: enlarged image with boxes under a caption band (a new array)."""
+    h, w = image.shape[0] * scale, image.shape[1] * scale
+    return ClipCanvas(image.shape, scale, caption, w, h + CAPTION_BAND_PX).render(image, overlay, index, t_s).copy()
 
 
 def render_thumbnail(image: np.ndarray, box: np.ndarray | None, size_px: int) -> np.ndarray:
@@ -221,10 +231,62 @@ class MediaResult:
         return self.frames / self.seconds if self.seconds > 0 else math.nan
 
 
-def render_candidate_media(
+@dataclass
+class _Job:
+    """One candidate's media while the video is read: what to write, and the clip's encoder once open."""
+
+    candidate: Candidate
+    plan: MediaPlan
+    first: int  # frames this job needs: the clip span, or just the best frame for a thumbnail alone
+    last: int
+    clip_rel: str | None
+    thumb_rel: str | None
+    overlay: TrackOverlay | None = None
+    encoder: ClipEncoder | None = None
+    canvas: ClipCanvas | None = None
+    best_image: np.ndarray | None = None
+    frames: int = 0
+    started: float = 0.0
+    seconds: float = 0.0
+    done: bool = False
+
+
+def schedule_waves(spans: list[tuple[int, int]], max_open: int) -> list[list[int]]:
+    """Indices of ``spans`` (inclusive frame ranges) grouped into sequential read passes ("waves"), each with at
+    most ``max_open`` spans overlapping any frame; greedy in order of first frame (the fewest passes for
+    intervals). Within a wave the spans are in order of first frame."""
+    order = sorted(range(len(spans)), key=lambda k: spans[k])
+    waves: list[list[int]] = []
+    while order:
+        wave: list[int] = []
+        deferred: list[int] = []
+        for k in order:
+            first = spans[k][0]
+            if sum(1 for j in wave if spans[j][1] >= first) < max_open:
+                wave.append(k)
+            else:
+                deferred.append(k)
+        waves.append(wave)
+        order = deferred
+    return waves
+
+
+def read_segments(spans: list[tuple[int, int]], read_through: int) -> list[tuple[int, int]]:
+    """The frame ranges to decode for ``spans`` (sorted by first frame): overlapping spans, and spans separated
+    by at most ``read_through`` frames, are read as one (decoding a short gap is cheaper than a seek)."""
+    segments: list[tuple[int, int]] = []
+    for first, last in spans:
+        if segments and first <= segments[-1][1] + 1 + read_through:
+            segments[-1] = (segments[-1][0], max(segments[-1][1], last))
+        else:
+            segments.append((first, last))
+    return segments
+
+
+def render_video_media(
     out_dir: str | Path,
     video_path: str | Path,
-    candidate: Candidate,
+    candidates: list[Candidate],
     tracks: pd.DataFrame,
     *,
     clips: bool = True,
@@ -237,71 +299,127 @@ def render_candidate_media(
     min_width_px: int = DEFAULT_MIN_WIDTH_PX,
     thumb_size_px: int = DEFAULT_THUMB_SIZE_PX,
     source_params: dict[str, Any] | None = None,
-) -> MediaResult:
-    """Write the clip and/or thumbnail of one candidate under ``out_dir``; paths returned relative to it.
+    max_open_clips: int = DEFAULT_MAX_OPEN_CLIPS,
+) -> list[MediaResult]:
+    """Write the clips and/or thumbnails of ``candidates`` (all of one video) under ``out_dir``, in one
+    sequential read of the video: a frame needed by several clips is decoded once and goes to each clip's
+    encoder (up to ``max_open_clips`` encoders run at once, each its own process; more overlapping clips take
+    another pass). Paths in the results are relative to ``out_dir``, in the order of ``candidates``.
 
     ``tracks`` is the tracks table (a DataFrame of ``tracks.parquet`` rows; other videos' rows are ignored).
-    ``max_frames`` caps the clip length (0 = no cap); ``pad_s`` adds context before and after the candidate's
+    ``max_frames`` caps a clip's length (0 = no cap); ``pad_s`` adds context before and after the candidate's
     span; ``codec`` is "auto" | "h264" | "mp4v", ``crf``/``x264_preset`` tune libx264; frames narrower than
     ``min_width_px`` are enlarged by an integer factor; the thumbnail is ``thumb_size_px`` high.
     ``source_params`` is the run's ``[source]`` table, for inputs read through analyzer.sources (image folders,
     stills, bags).
     """
+    if max_open_clips < 1:
+        raise ValueError("max_open_clips must be >= 1")
     out = Path(out_dir)
-    if "video" in tracks.columns:
-        tracks = tracks[tracks["video"] == candidate.video]
+    if candidates and "video" in tracks.columns:
+        tracks = tracks[tracks["video"] == candidates[0].video]
+    if not candidates or not (clips or thumbnails):
+        return [MediaResult(None, None, 0, 0.0, "") for _ in candidates]
     t0 = time.perf_counter()
+    times = tracks[["frame", "t_ns"]].drop_duplicates("frame").sort_values("frame").to_numpy(np.int64)
     with SpanReader(video_path, source_params=source_params) as reader:
         fps = reader.fps if reader.fps > 0 else (_table_fps(tracks) or FALLBACK_FPS)
-        plan = plan_media(candidate, tracks, fps, reader.frame_count, pad_s, max_frames)
-        span = tracks[tracks["frame"].between(plan.first, plan.last)]
-        times = span[["frame", "t_ns"]].drop_duplicates("frame").to_numpy(np.int64)
-        reader.expected_ns = dict(zip(times[:, 0].tolist(), times[:, 1].tolist(), strict=True))  # seek checks
-        clip_rel = f"clips/rank-{candidate.rank:02d}.mp4" if clips else None
-        thumb_rel = f"thumbs/rank-{candidate.rank:02d}.png" if thumbnails else None
-        best_image = None
-        frames = 0
-        backend = ""
-        if clip_rel is not None:
-            overlay = TrackOverlay(span, {int(t) for t in candidate.track_ids})
-            caption = _caption(candidate)
-            encoder: ClipEncoder | None = None
-            try:
-                for index, t_s, image in reader.read_span(plan.first, plan.last):
-                    if index == plan.best_frame:
-                        best_image = image
-                    if encoder is None:
-                        scale = max(1, math.ceil(min_width_px / image.shape[1]))
-                        size = (image.shape[1] * scale, image.shape[0] * scale + CAPTION_BAND_PX)
-                        encoder = ClipEncoder(out / clip_rel, size[0], size[1], fps, codec, crf, x264_preset)
-                    encoder.write(render_frame(image, overlay, index, t_s, caption, scale))
-                    frames += 1
-            except BaseException:
-                if encoder is not None:
-                    encoder.abort()
-                raise
-            if encoder is None:
-                raise VideoError(video_path, f"frames {plan.first}..{plan.last} cannot be decoded")
-            encoder.close()
-            backend = encoder.backend
-        if thumb_rel is not None:
-            if best_image is None:
-                best_image = next(
-                    (img for _, _, img in reader.read_span(plan.best_frame, plan.best_frame)), None
+        jobs = []
+        for c in candidates:
+            plan = plan_media(c, tracks, fps, reader.frame_count, pad_s, max_frames)
+            first, last = (plan.first, plan.last) if clips else (plan.best_frame, plan.best_frame)
+            jobs.append(
+                _Job(
+                    c, plan, first, last,
+                    f"clips/rank-{c.rank:02d}.mp4" if clips else None,
+                    f"thumbs/rank-{c.rank:02d}.png" if thumbnails else None,
                 )
-            if best_image is None:
-                raise VideoError(video_path, f"frame {plan.best_frame} cannot be decoded")
-            ok, png = cv2.imencode(".png", render_thumbnail(best_image, plan.best_box, thumb_size_px))
-            if not ok:
-                raise OutputError(out / thumb_rel, "PNG encoding failed")
-            atomic_write_bytes(out / thumb_rel, png.tobytes())
+            )  # fmt: skip
+        read_through = int(round(READ_THROUGH_GAP_S * fps))
+        waves = schedule_waves([(j.first, j.last) for j in jobs], max_open_clips)
+        try:
+            for wave in waves:
+                members = [jobs[k] for k in wave]
+                for first, last in read_segments([(j.first, j.last) for j in members], read_through):
+                    k = int(np.searchsorted(times[:, 0], first)) if len(times) else 0
+                    if k < len(times) and times[k, 0] == first:
+                        reader.expected_ns[first] = int(times[k, 1])  # the seek's check
+                    for index, t_s, image in reader.read_span(first, last):
+                        for job in members:
+                            if job.first <= index <= job.last:
+                                _feed(job, index, t_s, image, out, tracks, fps, codec, crf, x264_preset,
+                                      min_width_px)  # fmt: skip
+                    for job in members:  # the segment ended (early, where the video is shorter than its header)
+                        if not job.done and job.last <= last:
+                            _finish(job, reader, video_path, out, thumb_size_px)
+        except BaseException:
+            for job in jobs:
+                if job.encoder is not None:
+                    job.encoder.abort()
+            raise
+    results = [
+        MediaResult(j.clip_rel, j.thumb_rel, j.frames, j.seconds, j.encoder.backend if j.encoder else "")
+        for j in jobs
+    ]
     seconds = time.perf_counter() - t0
-    result = MediaResult(clip_rel, thumb_rel, frames, seconds, backend)
+    frames = sum(r.frames for r in results)
     logger.info(
-        "rank %d: %d clip frames in %.2f s (%.0f frames/s, %s)", candidate.rank, frames, seconds,
-        result.frames_per_s if frames else 0.0, backend or "no clip",
+        "%s: %d clip frames of %d candidates in %d pass(es), %.2f s (%.0f frames/s)", Path(video_path).name,
+        frames, len(jobs), len(waves), seconds, frames / seconds if seconds > 0 else 0.0,
     )  # fmt: skip
-    return result
+    return results
+
+
+def _feed(
+    job: _Job, index: int, t_s: float, image: np.ndarray, out: Path, tracks: pd.DataFrame, fps: float,
+    codec: str, crf: int, x264_preset: str, min_width_px: int,
+) -> None:  # fmt: skip
+    """One decoded frame for ``job``: kept when it is the best frame, rendered into the clip when one is asked."""
+    if index == job.plan.best_frame:
+        job.best_image = image
+    if job.clip_rel is None:
+        return
+    if job.encoder is None:
+        job.started = time.perf_counter()
+        span = tracks[tracks["frame"].between(job.first, job.last)]
+        job.overlay = TrackOverlay(span, {int(t) for t in job.candidate.track_ids})
+        scale = max(1, math.ceil(min_width_px / image.shape[1]))
+        width, height = image.shape[1] * scale, image.shape[0] * scale + CAPTION_BAND_PX
+        job.encoder = ClipEncoder(out / job.clip_rel, width, height, fps, codec, crf, x264_preset)
+        job.canvas = ClipCanvas(
+            image.shape, scale, _caption(job.candidate), job.encoder.width, job.encoder.height
+        )
+    assert job.canvas is not None and job.overlay is not None
+    job.encoder.write(job.canvas.render(image, job.overlay, index, t_s))
+    job.frames += 1
+
+
+def _finish(job: _Job, reader: SpanReader, video_path: str | Path, out: Path, thumb_size_px: int) -> None:
+    """Close the clip and write the thumbnail once the job's frames have all been read."""
+    job.done = True
+    if job.clip_rel is not None:
+        if job.encoder is None:
+            raise VideoError(video_path, f"frames {job.first}..{job.last} cannot be decoded")
+        job.encoder.close()
+        job.seconds = time.perf_counter() - job.started
+    if job.thumb_rel is not None:
+        if job.best_image is None:  # the clip ended before its best frame (a video shorter than its header)
+            plan = job.plan
+            job.best_image = next((img for _, _, img in reader.read_span(plan.best_frame, plan.best_frame)), None)
+        if job.best_image is None:
+            raise VideoError(video_path, f"frame {job.plan.best_frame} cannot be decoded")
+        ok, png = cv2.imencode(".png", render_thumbnail(job.best_image, job.plan.best_box, thumb_size_px))
+        if not ok:
+            raise OutputError(out / job.thumb_rel, "PNG encoding failed")
+        atomic_write_bytes(out / job.thumb_rel, png.tobytes())
+        job.best_image = None
+
+
+def render_candidate_media(
+    out_dir: str | Path, video_path: str | Path, candidate: Candidate, tracks: pd.DataFrame, **options: Any
+) -> MediaResult:
+    """The clip and/or thumbnail of one candidate; see :func:`render_video_media` for the options."""
+    return render_video_media(out_dir, video_path, [candidate], tracks, **options)[0]
 
 
 def write_candidate_media(

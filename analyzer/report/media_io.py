@@ -6,7 +6,8 @@ seek is verified with ``CAP_PROP_POS_MSEC`` against the frame's known time (from
 index.
 
 Encoding, in order of preference (``codec="auto"``): H.264 (libx264, yuv420p, ``+faststart``) through the
-ffmpeg binary bundled with the ``imageio-ffmpeg`` package, fed raw BGR frames over a pipe — plays in every
+ffmpeg binary bundled with the ``imageio-ffmpeg`` package, fed raw yuv420p frames over a pipe (converted by
+OpenCV: half the bytes of BGR, and ffmpeg's own BGR conversion shifted gray levels by ~3) — plays in every
 common player and browser; OpenCV's own ``avc1`` writer where its FFmpeg build has an H.264 encoder; else
 OpenCV ``mp4v`` (MPEG-4 Part 2, which some players refuse) with a logged warning.
 """
@@ -30,13 +31,21 @@ import numpy as np
 
 from analyzer.errors import OutputError, VideoError
 
+try:
+    import fcntl
+except ImportError:  # Windows
+    fcntl = None  # type: ignore[assignment]
+
 logger = logging.getLogger(__name__)
 
 CODECS = ("auto", "h264", "mp4v")
 DEFAULT_CRF = 23  # libx264 quality (lower = better, 18..28 sensible)
 DEFAULT_PRESET = "ultrafast"  # libx264: encodes ~3x faster than "veryfast" (~350 vs ~105 frames/s at 640x534
-# on this machine) for ~3x the bytes; clips are short, so speed wins
+# on this machine) for ~3x the bytes; clips are short, so speed wins. One thread per encoder: the clips of a
+# video are encoded at once (see analyzer.report.clips), and x264's own threads cost ~15 % more CPU in total
 X264_PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium")
+PIPE_FRAMES = 2  # frames the pipe to an ffmpeg encoder should hold ...
+PIPE_MAX_BYTES = 1 << 20  # ... up to Linux's default limit for unprivileged processes (fs.pipe-max-size)
 SEEK_TOLERANCE_FRAMES = 0.5  # a seek is accepted when POS_MSEC is within half a frame of the expected time
 
 
@@ -87,6 +96,16 @@ def _warn_no_h264() -> None:  # once per process, not once per clip
     )
 
 
+def _widen_pipe(stream: Any, nbytes: int) -> None:
+    """Let the pipe to ffmpeg hold ``nbytes`` (Linux; elsewhere, or above the system's limit, it stays as it is):
+    a frame written then returns at once and the next clip's frame is rendered while ffmpeg encodes this one."""
+    setpipe = getattr(fcntl, "F_SETPIPE_SZ", None) if fcntl is not None else None
+    if setpipe is None:
+        return
+    with contextlib.suppress(OSError):
+        fcntl.fcntl(stream.fileno(), setpipe, nbytes)
+
+
 def _rate(fps: float) -> str:
     frac = Fraction(fps).limit_denominator(1001)
     return f"{frac.numerator}/{frac.denominator}"
@@ -119,14 +138,15 @@ class ClipEncoder:
             assert exe is not None
             cmd = [
                 exe, "-hide_banner", "-loglevel", "error", "-y",
-                "-f", "rawvideo", "-pix_fmt", "bgr24", "-s", f"{self.width}x{self.height}", "-r", _rate(fps),
-                "-i", "-", "-an", "-c:v", "libx264", "-preset", preset, "-crf", str(int(crf)),
+                "-f", "rawvideo", "-pix_fmt", "yuv420p", "-s", f"{self.width}x{self.height}", "-r", _rate(fps),
+                "-i", "-", "-an", "-threads", "1", "-c:v", "libx264", "-preset", preset, "-crf", str(int(crf)),
                 "-pix_fmt", "yuv420p", "-movflags", "+faststart", str(self.path),
             ]  # fmt: skip
             self._stderr = tempfile.TemporaryFile()  # noqa: SIM115 - lives as long as the encoder; closed in close()
             self._proc = subprocess.Popen(
                 cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=self._stderr
             )
+            _widen_pipe(self._proc.stdin, min(PIPE_MAX_BYTES, self.width * self.height * 3 // 2 * PIPE_FRAMES))
         else:
             fourcc = self.backend.removeprefix("opencv-")
             self._writer = cv2.VideoWriter(
@@ -142,7 +162,7 @@ class ClipEncoder:
         if self._proc is not None:
             assert self._proc.stdin is not None
             try:
-                self._proc.stdin.write(np.ascontiguousarray(bgr).data)
+                self._proc.stdin.write(cv2.cvtColor(bgr, cv2.COLOR_BGR2YUV_I420).data)
             except BrokenPipeError:
                 self._proc.wait()
                 raise OutputError(self.path, f"ffmpeg stopped: {self._ffmpeg_error()}") from None

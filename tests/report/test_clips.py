@@ -196,3 +196,68 @@ def test_backend_fallback_without_h264(monkeypatch: pytest.MonkeyPatch) -> None:
         media_io.select_backend("h264")
     with pytest.raises(ValueError, match="codec must be one of"):
         media_io.select_backend("vp9")
+
+
+def test_waves_keep_at_most_max_open_spans_at_any_frame() -> None:
+    from analyzer.report.clips import schedule_waves
+
+    spans = [(0, 50), (10, 60), (20, 30), (55, 80), (100, 120)]
+    assert schedule_waves(spans, 8) == [[0, 1, 2, 3, 4]]
+    waves = schedule_waves(spans, 2)
+    assert sorted(k for w in waves for k in w) == [0, 1, 2, 3, 4]
+    for wave in waves:
+        for frame in range(121):
+            assert sum(spans[k][0] <= frame <= spans[k][1] for k in wave) <= 2
+    assert waves[0] == [0, 1, 3, 4]  # (20, 30) overlaps two open spans: next pass
+
+
+def test_segments_read_short_gaps_through() -> None:
+    from analyzer.report.clips import read_segments
+
+    assert read_segments([(0, 10), (5, 20), (25, 30), (90, 95)], read_through=10) == [(0, 30), (90, 95)]
+    assert read_segments([(0, 10), (11, 12)], read_through=0) == [(0, 12)]
+
+
+@pytest.mark.parametrize("max_open", [1, 8])
+def test_clips_of_one_video_in_one_read_match_one_read_each(tmp_path: Path, video: Path, max_open: int) -> None:
+    from analyzer.report.clips import render_video_media
+
+    cands = [
+        make_candidate(1, video="flight1.mp4", frame_start=60, frame_end=80, track_ids=(3,)),
+        make_candidate(2, video="flight1.mp4", frame_start=70, frame_end=100, track_ids=(4,)),  # overlaps rank 1
+        make_candidate(3, video="flight1.mp4", frame_start=130, frame_end=140, track_ids=(3,)),  # far apart
+    ]
+    tracks = pd.concat([tracks_table("flight1.mp4", range(N_FRAMES)), tracks_table("flight1.mp4", range(60, 110), 4)])
+    opts = {"pad_s": 0.2, "min_width_px": 0}
+    together = render_video_media(tmp_path / "one", video, cands, tracks, max_open_clips=max_open, **opts)
+    for cand, got in zip(cands, together, strict=True):
+        alone = render_candidate_media(tmp_path / f"alone{cand.rank}", video, cand, tracks, **opts)
+        assert (got.clip, got.thumbnail, got.frames) == (alone.clip, alone.thumbnail, alone.frames)
+        a, b = clip_frames(tmp_path / "one" / got.clip), clip_frames(tmp_path / f"alone{cand.rank}" / alone.clip)
+        assert len(a) == len(b) == got.frames
+        assert [read_index(f, CAPTION_BAND_PX) for f in a] == list(range(cand.frame_start - 6, cand.frame_end + 7))
+        assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+        ta = cv2.imread(str(tmp_path / "one" / got.thumbnail))
+        tb = cv2.imread(str(tmp_path / f"alone{cand.rank}" / alone.thumbnail))
+        assert np.array_equal(ta, tb)
+
+
+def test_a_failing_encoder_leaves_no_partial_clip(tmp_path: Path, video: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from analyzer.errors import OutputError
+    from analyzer.report import clips
+
+    cands = [make_candidate(r, video="flight1.mp4", frame_start=20 * r, frame_end=20 * r + 30, track_ids=(3,))
+             for r in (1, 2)]  # fmt: skip
+    calls = {"n": 0}
+    original = clips.ClipEncoder.write
+
+    def write(self: ClipEncoder, bgr: np.ndarray) -> None:
+        calls["n"] += 1
+        if calls["n"] == 40:
+            raise OutputError(self.path, "disk full")
+        original(self, bgr)
+
+    monkeypatch.setattr(clips.ClipEncoder, "write", write)
+    with pytest.raises(OutputError, match="disk full"):
+        clips.render_video_media(tmp_path, video, cands, tracks_table("flight1.mp4", range(N_FRAMES)), pad_s=0)
+    assert not list((tmp_path / "clips").glob("*.mp4"))
