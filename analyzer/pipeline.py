@@ -135,6 +135,7 @@ def analyze_video(
     from analyzer.telemetry import load_flight_log
     from analyzer.telemetry.interpolate import poses_at
     from analyzer.track import build_tracker
+    from analyzer.track.feed import detector_params, reported
 
     telemetry_cfg = cfg.table("telemetry")
     coverage_policy = str(telemetry_cfg.pop("coverage", "error"))
@@ -169,8 +170,10 @@ def analyze_video(
         views = camera_views(poses, camera_enu, intrinsics, geo.ground_elevation_m)
 
         preprocess = build_preprocessor(cfg.table("preprocess"))
-        detector = build_detector(cfg.table("detect"))
         tracker = build_tracker(cfg.table("track"))
+        # ByteTrack/boosting see detections below [detect] score_threshold; the run reports only those above it
+        detect_table, report_threshold = detector_params(cfg.table("detect"), tracker.config)
+        detector = build_detector(detect_table)
         temperature_c = getattr(source, "temperature_c", None)
         frame_idx = np.arange(len(frame_times))
         writers.telemetry.write_series(name, frame_idx, poses, camera_enu)
@@ -205,6 +208,8 @@ def analyze_video(
             dets = detector.detect(ctx)
             t2 = pc()
             states = tracker.update(dets, ctx)
+            if report_threshold is not None:
+                dets, states = reported(dets, states, report_threshold)
             t3 = pc()
             if view is not None and len(dets):
                 det_ground = view.pixels_to_ground(dets.centers_px, geo.target_height_m)

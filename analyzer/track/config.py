@@ -26,7 +26,9 @@ class TrackerConfig:
     ``"bytetrack"`` (detections ``>= high_score`` first, then the weaker ones ``>= min_score`` to the
     still unmatched tracks that were matched in the previous frame, gated by ``low_iou_threshold``; only
     detections ``>= new_track_score`` start tracks). ``boost_dlo``/``boost_duo``: BoostTrack's confidence
-    boosting (:mod:`analyzer.track.boost`). ``output_box``: the box reported for a matched track: the
+    boosting (:mod:`analyzer.track.boost`). A tracker that uses weak detections (ByteTrack, boosting) is fed the
+    detector's output down to ``detection_floor`` while the run still reports the detector's own
+    ``score_threshold`` (:mod:`analyzer.track.feed`). ``output_box``: the box reported for a matched track: the
     Kalman estimate, the detection, or ``"blend"`` = prediction + ``blend_weight`` * (detection - prediction),
     the detector-tracker compensation filter.
     """
@@ -48,6 +50,9 @@ class TrackerConfig:
     high_score: float = 0.5  # bytetrack: first-stage detections (ByteTrack's track_thresh)
     new_track_score: float = 0.6  # bytetrack: least score that starts a track (ByteTrack: track_thresh + 0.1)
     low_iou_threshold: float = 0.5  # bytetrack: second-stage gate (ByteTrack's 0.5 on 1 - IoU)
+    # bytetrack / boosting: least detector score the tracker is fed (ByteTrack's low threshold 0.1); detections
+    # below the detector's own score_threshold reach the tracker only, never detections.parquet
+    detection_floor: float = 0.1
     boost_dlo: bool = False
     dlo_coef: float = 0.65
     boost_duo: bool = False
@@ -76,6 +81,12 @@ class TrackerConfig:
         return out
 
     @property
+    def uses_weak_detections(self) -> bool:
+        """True when detections weaker than the detector's reporting threshold can change the tracks:
+        ByteTrack's second stage, BoostTrack's DLO (raises them) or DUO (lifts them to start tracks)."""
+        return self.algorithm == "bytetrack" or self.boost_dlo or self.boost_duo
+
+    @property
     def start_score(self) -> float:
         """The least (possibly boosted) score of a detection that starts a track."""
         return self.new_track_score if self.algorithm == "bytetrack" else self.min_score
@@ -93,7 +104,7 @@ class TrackerConfig:
             if value not in allowed:
                 raise ConfigError(f"{key}.{name}", f"must be one of {', '.join(allowed)}, got {value!r}")
         unit = ("iou_threshold", "min_score", "high_score", "new_track_score", "low_iou_threshold",
-                "dlo_coef", "duo_iou_limit", "blend_weight")  # fmt: skip
+                "detection_floor", "dlo_coef", "duo_iou_limit", "blend_weight")  # fmt: skip
         for name in unit:
             value = getattr(self, name)
             if not _is_number(value) or not 0.0 <= value <= 1.0:
