@@ -44,6 +44,7 @@ def test_run_writes_a_valid_output_directory(run_dir: Path) -> None:
         "detections.parquet",
         "tracks.parquet",
         "telemetry.parquet",
+        "reid.parquet",
         "run.json",
     ):
         assert (run_dir / name).is_file(), name
@@ -64,6 +65,12 @@ def test_evaluate_writes_metrics(run_dir: Path, sortie: Path, capsys: pytest.Cap
     assert metrics["tracked_detection"]["iou_threshold"] == 0.2
     reid = metrics["reid"]  # sar-default relinks tracks into persons
     assert reid["identities"] > 0 and reid["person_ids_per_identity"] <= reid["track_ids_per_identity"]
+    retrieval = reid["retrieval"]  # from the run's reid.parquet
+    assert set(retrieval) == {"tracks", "distractors", "appearance", "appearance_ground"}
+    assert {"rank1", "rank5", "map", "queries"} <= set(retrieval["appearance"])
+    after = metrics["tracking_after_reid"]
+    assert after["identity"] == "person_id" and 0.0 <= after["idf1"] <= 1.0
+    assert after["num_pred_ids"] <= metrics["tracking"]["num_pred_ids"]
     assert "persons found" in capsys.readouterr().out
     from analyzer.report.validate import validate_json_file
 

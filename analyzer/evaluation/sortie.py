@@ -13,9 +13,11 @@ Protocol (that of the 2025 Remote Sensing SAR tracking paper where it has one):
 * The same detection scores for the boxes of confirmed tracks in the frames a detection updated them (what the
   tracker passes on: sparse false alarms removed by the confirmation rule).
 * Tracking: HOTA, IDF1 and MOTA of the confirmed tracks against the MOT truth at the same IoU (when available).
-* Re-identification: each confirmed track takes the true identity its boxes match in most of its frames; the
-  fragmentation is the number of track ids per true person, and, when the run had ``[reid]`` on, the number of
-  person ids per true person after relinking and the persons that wrongly merge several true persons.
+* Re-identification (:mod:`analyzer.evaluation.identity`): each confirmed track takes the true identity its boxes
+  match in most of its frames; the fragmentation is the number of track ids per true person, and, when the run
+  had ``[reid]`` on, the number of person ids per true person after relinking and the persons that wrongly merge
+  several true persons; CMC rank-1/rank-5 and mAP of the run's own descriptors (``reid.parquet``); and HOTA/IDF1
+  with the person ids as the identity (``tracking_after_reid``).
 """
 
 from __future__ import annotations
@@ -260,21 +262,21 @@ def track_identities(tracks: pd.DataFrame, truth: pd.DataFrame, min_share: float
     return best[best["n"] >= min_share * best["frames"]][["video", "track_id", "truth_id"]].reset_index(drop=True)
 
 
-def reid_metrics(tracks: pd.DataFrame, truth: pd.DataFrame, run: dict[str, Any]) -> dict[str, Any]:
-    """Fragmentation of the true identities: track ids per identity, and after re-identification (when the run
-    had ``[reid]`` on) person ids per identity and persons that merge several identities."""
-    from analyzer.reid.metrics import fragmentation
+def identity_sections(
+    run_dir: Path, run: dict[str, Any], tracks: pd.DataFrame, gt: pd.DataFrame, min_visibility: float
+) -> dict[str, Any]:
+    """``reid`` (fragmentation, retrieval) and ``tracking_after_reid`` (None when the run did not re-identify)."""
+    from analyzer.evaluation.identity import person_id_table, reid_metrics, with_person_ids
 
-    identities = track_identities(tracks, truth)
-    reid = run.get("reid")
-    person_ids = pd.DataFrame(reid["tracks"]) if reid else None
-    frag = fragmentation(identities, person_ids)
+    person_ids = person_id_table(run)
+    after = None
+    if person_ids is not None:
+        after = tracking_metrics(with_person_ids(tracks, person_ids), gt, min_visibility)
+        if after is not None:
+            after = {"identity": "person_id", **after}
     return {
-        "identities": frag.n_identities,
-        "track_ids_per_identity": round(frag.ids_per_identity_before, 3),
-        "person_ids_per_identity": round(frag.ids_per_identity_after, 3) if reid else None,
-        "identities_per_person": round(frag.identities_per_person, 3) if reid else None,
-        "wrong_merges": frag.wrong_merges if reid else None,
+        "reid": reid_metrics(tracks, track_identities(tracks, gt), run, run_dir),
+        "tracking_after_reid": after,
     }
 
 
@@ -343,7 +345,7 @@ def evaluate_run(
         "geolocation": geo,
         "candidates": cands,
         "tracking": tracking_metrics(tracks, gt, min_visibility),
-        "reid": reid_metrics(tracks, gt, run),
+        **identity_sections(run_dir, run, tracks, gt, min_visibility),
     }
     from analyzer.report.runinfo import to_json_value
 
@@ -373,6 +375,13 @@ def format_metrics(m: dict[str, Any]) -> str:
             f" -> {r['person_ids_per_identity']} person ids after re-identification ({r['wrong_merges']} wrong merges)"
         )
         lines.append(f"fragmentation: {r['track_ids_per_identity']} track ids per true person{after}")
+        for name, label in (("appearance", "appearance only"), ("appearance_ground", "with ground gating")):
+            q = (r.get("retrieval") or {}).get(name)
+            if q and q["queries"]:
+                lines.append(
+                    f"re-id retrieval, {label:<18}: CMC rank-1 {q['rank1']}  rank-5 {q['rank5']}  mAP {q['map']}"
+                    f"  ({q['queries']} queries, {q['mean_gallery']} gallery tracks each)"
+                )
     if m.get("tracking"):
         t = m["tracking"]
         lines.append(
@@ -380,6 +389,12 @@ def format_metrics(m: dict[str, Any]) -> str:
             + "  ".join(
                 f"{k} {t[k]}" for k in ("hota", "idf1", "mota", "idsw", "frag", "num_pred_ids") if k in t
             )
+        )
+    if m.get("tracking_after_reid"):
+        t = m["tracking_after_reid"]
+        lines.append(
+            "tracking, person ids as identity (after re-identification): "
+            + "  ".join(f"{k} {t[k]}" for k in ("hota", "idf1", "mota", "idsw", "frag", "num_pred_ids") if k in t)
         )
     lines.append("person  posture    found  rank  error_m")
     for p in m["persons"]:

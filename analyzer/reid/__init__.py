@@ -22,7 +22,7 @@ from analyzer.errors import ConfigError
 from analyzer.reid import params as _p
 from analyzer.reid.collector import CollectParams, TrackAppearanceCollector
 from analyzer.reid.descriptors import AppearanceDescriptor, build_descriptor
-from analyzer.reid.metrics import Fragmentation, RetrievalScores, fragmentation, retrieval_scores
+from analyzer.reid.metrics import Fragmentation, RetrievalScores, fragmentation, ranked_retrieval, retrieval_scores
 from analyzer.reid.relink import RelinkParams, relink
 
 __all__ = [
@@ -36,6 +36,7 @@ __all__ = [
     "build_collector",
     "build_descriptor",
     "fragmentation",
+    "ranked_retrieval",
     "relink",
     "retrieval_scores",
 ]

@@ -2,7 +2,10 @@
 
 Distances are cosine distances of L2-normalised descriptors (``1 - q . g``); ties keep gallery order.
 A query whose identity has no gallery entry is not scored (the usual Market-1501 protocol); callers that
-put one track's own samples in both sets should split them first.
+put one track's own samples in both sets should split them first. :func:`ranked_retrieval` scores any
+``(Q, G)`` distance matrix: a per-query ``valid`` mask drops gallery entries a query may not be matched with
+(Market-1501's same-camera junk), and an infinite distance means "never retrieved" (outside a matcher's gate):
+such an entry is no hit at any rank, and a true match left out that way lowers the query's average precision.
 """
 
 from __future__ import annotations
@@ -36,24 +39,35 @@ def retrieval_scores(
     """CMC curve (length = gallery size) and mAP for ``query (Q, D)`` against ``gallery (G, D)``."""
     query = np.asarray(query, np.float64).reshape(len(query_ids), -1)
     gallery = np.asarray(gallery, np.float64).reshape(len(gallery_ids), -1)
+    return ranked_retrieval(1.0 - query @ gallery.T, query_ids, gallery_ids)
+
+
+def ranked_retrieval(
+    distance: np.ndarray, query_ids: np.ndarray, gallery_ids: np.ndarray, valid: np.ndarray | None = None
+) -> RetrievalScores:
+    """CMC and mAP from a ``(Q, G)`` distance matrix (``+inf``: not retrieved); ``valid (Q, G)`` bool: the
+    gallery entries each query is ranked against (None: all)."""
     query_ids = np.asarray(query_ids)
     gallery_ids = np.asarray(gallery_ids)
     n_gallery = len(gallery_ids)
     if len(query_ids) == 0 or n_gallery == 0:
         return RetrievalScores(np.zeros(n_gallery), float("nan"), 0)
-    distance = 1.0 - query @ gallery.T  # (Q, G)
-    order = np.argsort(distance, axis=1, kind="stable")
-    correct = gallery_ids[order] == query_ids[:, None]  # (Q, G) in rank order
-    scored = correct.any(axis=1)
-    correct = correct[scored]
-    if len(correct) == 0:
+    distance = np.asarray(distance, np.float64).reshape(len(query_ids), n_gallery)
+    valid = np.ones(distance.shape, bool) if valid is None else np.asarray(valid, bool)
+    relevant = valid & (gallery_ids[None, :] == query_ids[:, None])
+    scored = relevant.any(axis=1)
+    if not scored.any():
         return RetrievalScores(np.zeros(n_gallery), float("nan"), 0)
-    first_hit = correct.argmax(axis=1)
+    distance, valid, relevant = distance[scored], valid[scored], relevant[scored]
+    # Invalid entries and those outside the gate go last, so they never push a retrieved entry down.
+    retrieved = valid & np.isfinite(distance)
+    order = np.argsort(np.where(retrieved, distance, np.inf), axis=1, kind="stable")
+    hit = np.take_along_axis(relevant & retrieved, order, axis=1)  # (Q', G) in rank order
+    first_hit = np.where(hit.any(axis=1), hit.argmax(axis=1), n_gallery)
     cmc = (first_hit[:, None] <= np.arange(n_gallery)[None, :]).mean(axis=0)
-    hits = np.cumsum(correct, axis=1)
-    precision_at_hit = np.where(correct, hits / np.arange(1, n_gallery + 1)[None, :], 0.0)
-    average_precision = precision_at_hit.sum(axis=1) / correct.sum(axis=1)
-    return RetrievalScores(cmc, float(average_precision.mean()), int(len(correct)))
+    precision_at_hit = np.where(hit, np.cumsum(hit, axis=1) / np.arange(1, n_gallery + 1)[None, :], 0.0)
+    average_precision = precision_at_hit.sum(axis=1) / relevant.sum(axis=1)
+    return RetrievalScores(cmc, float(average_precision.mean()), int(scored.sum()))
 
 
 @dataclass(frozen=True, slots=True)

@@ -101,7 +101,7 @@ def _evidence_rows(observations: pd.DataFrame, params: RelinkParams) -> np.ndarr
     return np.ones(len(observations), bool)
 
 
-def _track_table(observations: pd.DataFrame, params: RelinkParams) -> pd.DataFrame:
+def track_table(observations: pd.DataFrame, params: RelinkParams) -> pd.DataFrame:
     """One row per (video, track_id): time span of its evidence rows (all rows for a track without any),
     majority class, start/end/median ground position."""
     obs = observations
@@ -155,6 +155,14 @@ def _cost(ground_ratio: np.ndarray, app: np.ndarray, params: RelinkParams) -> np
 def _appearance_gate(app: np.ndarray, params: RelinkParams) -> np.ndarray:
     has = np.isfinite(app)
     return np.where(has, app <= params.max_appearance_distance, not params.require_appearance)
+
+
+def merge_cost(ground_m: np.ndarray, app: np.ndarray, params: RelinkParams) -> np.ndarray:
+    """Step 2's cost of joining two chains whose median ground positions lie ``ground_m`` apart, with
+    appearance distance ``app`` (NaN: a side has no descriptor); ``inf`` outside the ground or appearance gate."""
+    with np.errstate(invalid="ignore"):
+        ok = (ground_m <= params.merge_distance_m) & _appearance_gate(app, params)
+    return np.where(ok, _cost(ground_m / max(params.merge_distance_m, 1e-9), app, params), np.inf)
 
 
 class _UnionFind:
@@ -315,10 +323,8 @@ def _merge_passes(
         i, j = located[pairs[:, 0]], located[pairs[:, 1]]
         i, j = np.minimum(i, j), np.maximum(i, j)
         ground_m = np.hypot(*(position[i] - position[j]).T)
-        app_d = _cosine_distance(chain_app[i], chain_app[j])
-        with np.errstate(invalid="ignore"):
-            ok = (chain_class[i] == chain_class[j]) & _appearance_gate(app_d, params)
-        cost = _cost(ground_m / max(params.merge_distance_m, 1e-9), app_d, params)
+        cost = merge_cost(ground_m, _cosine_distance(chain_app[i], chain_app[j]), params)
+        ok = (chain_class[i] == chain_class[j]) & np.isfinite(cost)
         for a, b, c in zip(i[ok].tolist(), j[ok].tolist(), cost[ok].tolist(), strict=True):
             if (a, b) not in forbidden:
                 edges[(a, b)] = c
@@ -378,7 +384,7 @@ def relink(
             {c: pd.Series(dtype=object if c == "video" else np.int64) for c in OUTPUT_COLUMNS}
         )
     obs = observations.reset_index(drop=True)
-    tracks = _track_table(obs, params)
+    tracks = track_table(obs, params)
     app = _appearance_matrix(tracks, appearance)
     chain = _link_fragments(tracks, app, params)
     cluster = _merge_passes(obs, tracks, chain, appearance, params) if params.merge_passes else chain

@@ -35,6 +35,7 @@ PARQUET_FILES = {
     "detections.parquet": "detections.parquet",
     "tracks.parquet": "tracks.parquet",
     "telemetry.parquet": "telemetry.parquet",
+    "reid.parquet": "reid.parquet",
 }
 CSV_FILES = {"candidates.csv": "candidates.csv"}
 REQUIRED_FILES = ("run.json",)
@@ -106,6 +107,8 @@ def _python_value(value: Any) -> Any:
         return bool(value)
     if value is None or value is pd.NA:
         return None
+    if isinstance(value, np.ndarray):  # a list column (reid.parquet's descriptor)
+        return [_python_value(v) for v in value.tolist()]
     return value
 
 
@@ -127,7 +130,7 @@ def iter_table_rows(
         yield int(row_no), {c: _python_value(values[j][k]) for j, c in enumerate(columns)}
 
 
-_KINDS = {"integer": "iu", "number": "iuf", "boolean": "b", "string": "OSUT"}
+_KINDS = {"integer": "iu", "number": "iuf", "boolean": "b", "string": "OSUT", "array": "O"}
 
 
 def column_problems(df: pd.DataFrame, schema: dict[str, Any], label: str) -> list[str]:

@@ -32,3 +32,33 @@ def test_cmc_and_map_hand_made():
 def test_no_scorable_query():
     scores = retrieval_scores(unit(0), np.array([9]), unit(0, 90), np.array([1, 2]))
     assert scores.n_queries == 0 and np.isnan(scores.mean_average_precision)
+
+
+def test_ranked_retrieval_with_junk_and_gated_out_entries():
+    from analyzer.reid import ranked_retrieval
+
+    inf = np.inf
+    gallery_ids = np.array([1, 2, 1, 3])
+    distance = np.array(
+        [
+            [0.1, 0.2, 0.3, 0.05],  # q0 (id 1): entry 0 is junk (itself); ranking ids 3, 2, 1 -> hit at rank 3
+            [0.4, inf, 0.1, 0.2],  # q1 (id 2): its one true match is outside the gate -> never retrieved, AP 0
+            [0.1, 0.1, 0.1, 0.1],  # q2 (id 3): its one true match is junk -> not scored
+        ]
+    )
+    valid = np.array([[False, True, True, True], [True] * 4, [True, True, True, False]])
+    scores = ranked_retrieval(distance, np.array([1, 2, 3]), gallery_ids, valid)
+    assert scores.n_queries == 2
+    np.testing.assert_allclose(scores.cmc, [0.0, 0.0, 0.5, 0.5])
+    assert scores.mean_average_precision == pytest.approx((1 / 3 + 0.0) / 2)
+
+
+def test_ranked_retrieval_matches_retrieval_scores_without_masks():
+    from analyzer.reid import ranked_retrieval
+
+    gallery, query = unit(0, 10, 20, 90), unit(1, 19, 85)
+    ids_g, ids_q = np.array([1, 2, 1, 3]), np.array([1, 1, 2])
+    a = retrieval_scores(query, ids_q, gallery, ids_g)
+    b = ranked_retrieval(1.0 - query @ gallery.T, ids_q, ids_g)
+    np.testing.assert_allclose(a.cmc, b.cmc)
+    assert a.mean_average_precision == pytest.approx(b.mean_average_precision)
