@@ -80,7 +80,10 @@ def build_parser() -> argparse.ArgumentParser:
     st = sub.add_parser("study", help="trackers x CMC across frame rates or pose noise on simulated sorties")
     st.add_argument("kind", choices=("framerate", "pose-noise"))
     st.add_argument("--out", type=Path, required=True, help="study folder (missions, runs, study.csv)")
-    st.add_argument("--seed", type=int, default=7)
+    st.add_argument("--seed", type=int, default=7, help="one simulated mission (see --seeds)")
+    st.add_argument(
+        "--seeds", type=int, nargs="+", default=None, help="several missions: each cell is their mean and spread"
+    )
     st.add_argument("--duration", type=float, default=60.0, help="seconds of flight per simulated sortie")
     st.add_argument("--fps", type=float, nargs="+", default=None, help="effective frame rates (framerate study)")
     st.add_argument("--gnss", type=float, nargs="+", default=None, help="GNSS sigmas in m (pose-noise study)")
@@ -210,7 +213,8 @@ def cmd_evaluate_detector(args: argparse.Namespace) -> int:
 def cmd_study(args: argparse.Namespace) -> int:
     from analyzer.evaluation.study import StudyPlan, format_study, run_study
 
-    plan = StudyPlan(kind=args.kind, out=args.out, seed=args.seed, duration_s=args.duration, pipeline=args.pipeline)
+    seeds = tuple(args.seeds) if args.seeds else (args.seed,)
+    plan = StudyPlan(kind=args.kind, out=args.out, seeds=seeds, duration_s=args.duration, pipeline=args.pipeline)
     changes = {
         "fps_values": args.fps,
         "gnss_sigmas_m": args.gnss,

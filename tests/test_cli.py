@@ -158,6 +158,19 @@ def test_framerate_study_runs_every_combination(tmp_path: Path, capsys: pytest.C
     assert table["f1"].between(0, 1).all() and table["hota"].notna().all()
 
 
+def test_study_on_several_seeds_reports_mean_and_spread(tmp_path: Path) -> None:
+    out = tmp_path / "study"
+    args = ["-q", "study", "framerate", "--out", str(out), "--duration", "8", "--fps", "10", "--seeds", "3", "4"]
+    assert main([*args, "--trackers", "sort", "--cmc", "pose-homography"]) == 0
+    import pandas as pd
+
+    per_seed = pd.read_csv(out / "study-seeds.csv")
+    assert sorted(per_seed["seed"]) == [3, 4]
+    (row,) = pd.read_csv(out / "study.csv").to_dict("records")
+    assert row["seeds"] == 2 and row["f1"] == pytest.approx(per_seed["f1"].mean())
+    assert row["f1_sd"] == pytest.approx(per_seed["f1"].std(ddof=1))
+
+
 def test_folder_of_sorties_is_one_mission(sortie: Path, tmp_path: Path) -> None:
     folder = tmp_path / "mission"
     folder.mkdir()

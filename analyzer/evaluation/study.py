@@ -8,6 +8,10 @@ Both studies run the whole pipeline on simulated sorties with ground truth and s
 * ``pose-noise``: one sortie per GNSS sigma (and per attitude sigma), same scene and flight (same seed), every
   tracker x CMC combination at the native frame rate, or at the rate given with ``--fps``.
 
+Each is run on every seed of ``--seeds`` (one simulated scene and flight per seed); a cell of the table is the
+mean over the seeds with the sample standard deviation beside it (``<metric>_sd``), the per-seed rows are kept
+in ``study-seeds.csv``.
+
 The published trends to look for: CMC matters more at low frame rates; pose-based CMC degrades gracefully with
 pose noise. The table is printed and written as ``study.csv`` / ``study.json`` in the study folder.
 """
@@ -38,7 +42,7 @@ NO_MEDIA = {"clips": False, "thumbnails": False, "validate": False}
 class StudyPlan:
     kind: str  # "framerate" | "pose-noise"
     out: Path
-    seed: int = 7
+    seeds: tuple[int, ...] = (7,)  # one simulated scene and flight per seed; cells report mean and spread
     duration_s: float = 60.0
     fps_values: tuple[float, ...] = DEFAULT_FPS
     gnss_sigmas_m: tuple[float, ...] = DEFAULT_GNSS_SIGMAS_M
@@ -73,9 +77,13 @@ def _score(mission: Path, run_dir: Path, cfg_overrides: dict[str, dict[str, Any]
         "hota": k.get("hota"),
         "idf1": k.get("idf1"),
         "idsw": k.get("idsw"),
-        "persons_found": f"{m['persons_found']}/{m['persons_total']}",
+        "persons_found": m["persons_found"],
+        "persons_total": m["persons_total"],
         "false_candidates_per_min": m["candidates"]["false_per_flight_minute"],
     }
+
+
+METRICS = ("precision", "recall", "f1", "hota", "idf1", "idsw", "persons_found", "false_candidates_per_min")
 
 
 def _overrides(base: dict[str, Any], tracker: str, cmc: str, stride: int) -> dict[str, dict[str, Any]]:
@@ -86,64 +94,85 @@ def _overrides(base: dict[str, Any], tracker: str, cmc: str, stride: int) -> dic
     }
 
 
-def run_study(plan: StudyPlan) -> pd.DataFrame:
-    """Run every configuration of the plan; returns the table (also written to the study folder)."""
-    from analyzer.config import load_pipeline
-    from analyzer.simulate import SimulationParams
-
-    plan.out.mkdir(parents=True, exist_ok=True)
-    base_track = load_pipeline(plan.pipeline).table("track")
-    base = SimulationParams(seed=plan.seed, duration_s=plan.duration_s)
-    rows: list[dict[str, Any]] = []
+def _cells(plan: StudyPlan, native_fps: float) -> list[tuple[dict[str, Any], dict[str, float], int, str]]:
+    """Every configuration of the plan: (the table's key columns, simulation changes, frame stride, the name of
+    its mission folder)."""
+    cells = []
     if plan.kind == "framerate":
-        mission = _mission(plan.out / "mission", base)
         for fps in plan.fps_values:
-            stride = max(1, round(base.fps / fps))
-            for tracker in plan.trackers:
-                for cmc in plan.cmc_modes:
-                    run_dir = plan.out / "runs" / f"fps{fps:g}-{tracker}-{cmc}"
-                    score = _score(mission, run_dir, _overrides(base_track, tracker, cmc, stride), plan.pipeline)
-                    rows.append({"fps": base.fps / stride, "tracker": tracker, "cmc": cmc, **score})
-                    log.info("%s", rows[-1])
+            stride = max(1, round(native_fps / fps))
+            cells += [
+                ({"fps": native_fps / stride, "tracker": tracker, "cmc": cmc}, {}, stride, "mission")
+                for tracker in plan.trackers
+                for cmc in plan.cmc_modes
+            ]
     elif plan.kind == "pose-noise":
         # At the native rate consecutive poses barely differ and CMC hardly matters; study pose noise at the
         # lowest rate asked for (``--fps``), where motion compensation carries the tracker.
-        stride = max(1, round(base.fps / min(plan.fps_values))) if plan.fps_values != DEFAULT_FPS else 1
+        stride = max(1, round(native_fps / min(plan.fps_values))) if plan.fps_values != DEFAULT_FPS else 1
         noises = [(g, plan.attitude_sigmas_deg[0]) for g in plan.gnss_sigmas_m]
         noises += [(plan.gnss_sigmas_m[0], a) for a in plan.attitude_sigmas_deg[1:]]
         for gnss, attitude in noises:
             # sigma applies to both parts of the simulated GNSS error: the slowly varying one and the white one
             # (the white part is what differs between consecutive frames, so it is what pose-based CMC feels).
-            params = replace(
-                base,
-                gnss_sigma_m=gnss,
-                gnss_white_sigma_m=gnss,
-                attitude_sigma_deg=attitude,
-                attitude_white_sigma_deg=attitude / 3.5,
-            )
-            mission = _mission(plan.out / f"mission-gnss{gnss:g}w-att{attitude:g}", params)
-            for tracker in plan.trackers:
-                for cmc in plan.cmc_modes:
-                    run_dir = plan.out / "runs" / f"gnss{gnss:g}-att{attitude:g}-{tracker}-{cmc}-s{stride}"
-                    score = _score(mission, run_dir, _overrides(base_track, tracker, cmc, stride), plan.pipeline)
-                    rows.append(
-                        {
-                            "gnss_sigma_m": gnss,
-                            "attitude_sigma_deg": attitude,
-                            "fps": base.fps / stride,
-                            "tracker": tracker,
-                            "cmc": cmc,
-                            **score,
-                        }
-                    )
-                    log.info("%s", rows[-1])
+            noise = {
+                "gnss_sigma_m": gnss,
+                "gnss_white_sigma_m": gnss,
+                "attitude_sigma_deg": attitude,
+                "attitude_white_sigma_deg": attitude / 3.5,
+            }
+            key = {"gnss_sigma_m": gnss, "attitude_sigma_deg": attitude, "fps": native_fps / stride}
+            cells += [
+                ({**key, "tracker": tracker, "cmc": cmc}, noise, stride, f"mission-gnss{gnss:g}w-att{attitude:g}")
+                for tracker in plan.trackers
+                for cmc in plan.cmc_modes
+            ]
     else:
         raise UsageError(f"unknown study {plan.kind!r}; one of framerate, pose-noise")
-    table = pd.DataFrame(rows)
+    return cells
+
+
+def summarize(per_seed: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
+    """One row per configuration: ``seeds`` (how many), each metric's mean over the seeds and ``<metric>_sd``,
+    its sample standard deviation (empty with one seed)."""
+    grouped = per_seed.groupby(keys, sort=False)
+    mean = grouped[list(METRICS)].mean()
+    sd = grouped[list(METRICS)].std(ddof=1).add_suffix("_sd")
+    columns = [c for m in METRICS for c in (m, f"{m}_sd")]
+    table = pd.concat([grouped.size().rename("seeds"), mean, sd], axis=1)[["seeds", *columns]]
+    return table.reset_index()
+
+
+def run_study(plan: StudyPlan) -> pd.DataFrame:
+    """Run every configuration of the plan on every seed; returns the per-configuration table (mean and spread
+    over the seeds), written to the study folder as ``study.csv`` / ``study.json`` with the per-seed rows in
+    ``study-seeds.csv``."""
+    from analyzer.config import load_pipeline
+    from analyzer.simulate import SimulationParams
+
+    if not plan.seeds:
+        raise UsageError("a study needs at least one seed")
+    plan.out.mkdir(parents=True, exist_ok=True)
+    base_track = load_pipeline(plan.pipeline).table("track")
+    cells = _cells(plan, SimulationParams().fps)
+    rows: list[dict[str, Any]] = []
+    for seed in plan.seeds:
+        base = SimulationParams(seed=seed, duration_s=plan.duration_s)
+        for key, noise, stride, folder in cells:
+            label = "-".join(f"{v:g}" if isinstance(v, float) else str(v) for v in key.values())
+            mission = _mission(plan.out / f"s{seed}" / folder, replace(base, **noise))
+            run_dir = plan.out / "runs" / f"s{seed}-{label}-stride{stride}"
+            overrides = _overrides(base_track, key["tracker"], key["cmc"], stride)
+            rows.append({"seed": seed, **key, **_score(mission, run_dir, overrides, plan.pipeline)})
+            log.info("%s", rows[-1])
+    per_seed = pd.DataFrame(rows)
+    per_seed.to_csv(plan.out / "study-seeds.csv", index=False)
+    table = summarize(per_seed, list(cells[0][0]))
     table.to_csv(plan.out / "study.csv", index=False)
-    (plan.out / "study.json").write_text(json.dumps(rows, indent=2) + "\n")
+    records = json.loads(table.to_json(orient="records"))
+    (plan.out / "study.json").write_text(json.dumps(records, indent=2) + "\n")
     return table
 
 
 def format_study(table: pd.DataFrame) -> str:
-    return table.to_string(index=False, float_format=lambda v: f"{v:.3f}")
+    return table.to_string(index=False, float_format=lambda v: f"{v:.3f}", na_rep="-")
