@@ -141,32 +141,68 @@ def gaussian_radius(h: float, w: float, min_overlap: float = GAUSSIAN_MIN_OVERLA
     return min(r1, r2, r3)
 
 
-def build_targets(boxes: np.ndarray, classes: np.ndarray, ignores: np.ndarray, out_hw: tuple[int, int], n_classes: int):
-    """Heatmap (C, h, w), ignore mask (h, w), regression targets (4, h, w) and their mask (h, w)."""
+def build_targets(
+    boxes: np.ndarray,
+    classes: np.ndarray,
+    ignores: np.ndarray,
+    out_hw: tuple[int, int],
+    n_classes: int,
+    min_radius: int = 0,
+    box_radius: int = 0,
+):
+    """Heatmap (C, h, w), ignore mask (h, w), regression targets (4, h, w), centre mask (h, w), box weights (h, w).
+
+    ``min_radius`` (cells) widens the Gaussian of tiny objects, whose CenterNet radius rounds to 0 (most HIT-UAV
+    persons): the cells next to the centre are then not punished as hard as background. ``box_radius`` > 0 also
+    sets the box targets on the cells within that many cells of the centre (inside the box; the offset points
+    back to the true centre, so the exported decoder is unchanged) with weights ``exp(-d^2 / 2)`` normalised to
+    sum 1 per object, for the GIoU loss: a peak one cell off still decodes to the right box. Objects are then
+    written largest first so a small object keeps the cells it shares with a large one; a centre cell is never
+    taken over by another object's neighbour cell.
+    """
     h, w = out_hw
     heat = np.zeros((n_classes, h, w), np.float32)
     reg = np.zeros((4, h, w), np.float32)  # box w, h in cells; centre offset in cells
     reg_mask = np.zeros((h, w), np.float32)
+    box_weight = np.zeros((h, w), np.float32)
     valid = np.ones((h, w), np.float32)
     for x0, y0, x1, y1 in ignores / STRIDE:
         valid[max(int(y0), 0) : max(int(math.ceil(y1)), 0), max(int(x0), 0) : max(int(math.ceil(x1)), 0)] = 0.0
     yy, xx = np.mgrid[0:h, 0:w]
-    for (x0, y0, x1, y1), c in zip(boxes / STRIDE, classes, strict=True):
+    cells = boxes / STRIDE
+    order = np.arange(len(cells))
+    if box_radius > 0:
+        order = np.argsort(-(cells[:, 2] - cells[:, 0]) * (cells[:, 3] - cells[:, 1]), kind="stable")
+    for k in order:
+        x0, y0, x1, y1 = cells[k]
+        c = classes[k]
         bw, bh = x1 - x0, y1 - y0
         cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
         ix, iy = int(cx), int(cy)
         if not (0 <= ix < w and 0 <= iy < h) or bw <= 0 or bh <= 0:
             continue
-        radius = max(0, int(gaussian_radius(bh, bw)))
+        radius = max(min_radius, int(gaussian_radius(bh, bw)))
         sigma = (2 * radius + 1) / 6
         ys, xs = slice(max(iy - radius, 0), iy + radius + 1), slice(max(ix - radius, 0), ix + radius + 1)
         g = np.exp(-((xx[ys, xs] - ix) ** 2 + (yy[ys, xs] - iy) ** 2) / (2 * sigma**2))
         heat[c, ys, xs] = np.maximum(heat[c, ys, xs], g)
         heat[c, iy, ix] = 1.0
         valid[iy, ix] = 1.0
+        if box_radius > 0:
+            ys = slice(max(iy - box_radius, 0, int(y0)), min(iy + box_radius + 1, h, int(math.ceil(y1))))
+            xs = slice(max(ix - box_radius, 0, int(x0)), min(ix + box_radius + 1, w, int(math.ceil(x1))))
+            jy, jx = yy[ys, xs], xx[ys, xs]
+            free = reg_mask[ys, xs] == 0
+            free[iy - ys.start, ix - xs.start] = True
+            jy, jx = jy[free], jx[free]
+            wt = np.exp(-((jx - ix) ** 2 + (jy - iy) ** 2) / 2.0)
+            box_weight[jy, jx] = wt / wt.sum()
+            reg[:, jy, jx] = np.stack([np.full(jx.shape, bw), np.full(jx.shape, bh), cx - jx, cy - jy])
+        else:
+            box_weight[iy, ix] = 1.0
         reg[:, iy, ix] = (bw, bh, cx - ix, cy - iy)
         reg_mask[iy, ix] = 1.0
-    return heat, valid, reg, reg_mask
+    return heat, valid, reg, reg_mask, box_weight
 
 
 class HitUavSet:
@@ -232,23 +268,43 @@ def augment(
     return np.clip(out, 0, 255), boxes, kept, ignores
 
 
-def make_batch(data: HitUavSet, indices: np.ndarray, crop_hw, rng, n_classes):
-    images, heats, valids, regs, masks = [], [], [], [], []
+def make_batch(data: HitUavSet, indices: np.ndarray, crop_hw, rng, n_classes, min_radius=0, box_radius=0):
+    images, heats, valids, regs, masks, weights = [], [], [], [], [], []
     out_hw = (crop_hw[0] // STRIDE, crop_hw[1] // STRIDE)
     for i in indices:
         img, boxes, kept, ignores = augment(data.images[i], data.boxes[i], data.ignores[i], crop_hw, rng)
-        heat, valid, reg, mask = build_targets(boxes, data.classes[i][kept], ignores, out_hw, n_classes)
+        heat, valid, reg, mask, weight = build_targets(boxes, data.classes[i][kept], ignores, out_hw, n_classes,
+                                                       min_radius, box_radius)
         images.append(img[None])
         heats.append(heat)
         valids.append(valid)
         regs.append(reg)
         masks.append(mask)
-    return tuple(torch.from_numpy(np.ascontiguousarray(np.stack(a))) for a in (images, heats, valids, regs, masks))
+        weights.append(weight)
+    arrays = (images, heats, valids, regs, masks, weights)
+    return tuple(torch.from_numpy(np.ascontiguousarray(np.stack(a))) for a in arrays)
 
 
 # ------------------------------------------------------------------------------------------------ loss
-def centernet_loss(logits, reg_pred, heat, valid, reg, mask):
-    """Penalty-reduced focal loss (alpha 2, beta 4) + L1 on wh (in cells) and offset at the centres."""
+def giou_loss(reg_pred: torch.Tensor, reg: torch.Tensor, box_weight: torch.Tensor) -> torch.Tensor:
+    """Sum of ``weight * (1 - GIoU)`` of the decoded boxes (cell frame; wh through ReLU as in the export)."""
+    sel = box_weight > 0
+    p = reg_pred.permute(0, 2, 3, 1)[sel]  # (N, 4): w, h, offset x, offset y
+    t = reg.permute(0, 2, 3, 1)[sel]
+    pw, ph = F.relu(p[:, 0]), F.relu(p[:, 1])
+    p0x, p1x, p0y, p1y = p[:, 2] - pw / 2, p[:, 2] + pw / 2, p[:, 3] - ph / 2, p[:, 3] + ph / 2
+    t0x, t1x, t0y, t1y = t[:, 2] - t[:, 0] / 2, t[:, 2] + t[:, 0] / 2, t[:, 3] - t[:, 1] / 2, t[:, 3] + t[:, 1] / 2
+    inter_w = (torch.min(p1x, t1x) - torch.max(p0x, t0x)).clamp(min=0)
+    inter = inter_w * (torch.min(p1y, t1y) - torch.max(p0y, t0y)).clamp(min=0)
+    union = pw * ph + t[:, 0] * t[:, 1] - inter
+    hull = (torch.max(p1x, t1x) - torch.min(p0x, t0x)) * (torch.max(p1y, t1y) - torch.min(p0y, t0y))
+    giou = inter / union.clamp(min=1e-6) - (hull - union) / hull.clamp(min=1e-6)
+    return ((1 - giou) * box_weight[sel]).sum()
+
+
+def centernet_loss(logits, reg_pred, heat, valid, reg, mask, box_weight, giou_weight: float = 0.0):
+    """Penalty-reduced focal loss (alpha 2, beta 4) + L1 on wh (in cells) and offset at the centres, plus
+    ``giou_weight`` times the GIoU loss of the decoded boxes (per object, over its box cells) when > 0."""
     pred = torch.sigmoid(logits).clamp(1e-4, 1 - 1e-4)
     pos = heat.eq(1.0).float()
     neg = (1 - pos) * valid[:, None]
@@ -260,7 +316,10 @@ def centernet_loss(logits, reg_pred, heat, valid, reg, mask):
     n_reg = mask.sum().clamp(min=1.0)
     wh = (torch.abs(reg_pred[:, :2] - reg[:, :2]) * m).sum() / n_reg  # both in cells
     off = (torch.abs(reg_pred[:, 2:] - reg[:, 2:]) * m).sum() / n_reg
-    return focal + WH_LOSS_WEIGHT * wh + OFFSET_LOSS_WEIGHT * off, (focal.item(), wh.item(), off.item())
+    loss = focal + WH_LOSS_WEIGHT * wh + OFFSET_LOSS_WEIGHT * off
+    giou = giou_loss(reg_pred, reg, box_weight) / n_reg if giou_weight > 0 else torch.zeros(())
+    loss = loss + giou_weight * giou
+    return loss, (focal.item(), wh.item(), off.item(), giou.item())
 
 
 # ----------------------------------------------------------------------------------------- evaluation
@@ -277,9 +336,13 @@ def decode(output: np.ndarray, n_classes: int):
     return np.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], 1), flat[top], c
 
 
+SELECTION_IOUS = np.array([0.5, 0.1, 0.75])  # AP50 selects; Person AP at 0.1 and 0.75 show localisation
+
+
 @torch.no_grad()
 def evaluate_ap50(net: ThermalCenterNet, data: HitUavSet, n_classes: int) -> dict[str, float]:
-    """AP50 per class on full frames (the export wrapper's output; 640x512 is stride-32 aligned)."""
+    """AP50 per class on full frames (the export wrapper's output; 640x512 is stride-32 aligned), and Person AP
+    at IoU 0.1 and 0.75 (keys ``Person@0.1``, ``Person@0.75``)."""
     wrapper = ExportWrapper(net).eval()
     per_class: dict[int, list] = {c: [] for c in range(n_classes)}
     for img, gt in zip(data.images, data.gt, strict=True):
@@ -288,9 +351,12 @@ def evaluate_ap50(net: ThermalCenterNet, data: HitUavSet, n_classes: int) -> dic
         for c in range(n_classes):
             sel = cls == c
             per_class[c].append(
-                match_detections(xyxy[sel], score[sel], gt.xyxy[gt.class_id == c], gt.ignore_xyxy, np.array([0.5]))
+                match_detections(xyxy[sel], score[sel], gt.xyxy[gt.class_id == c], gt.ignore_xyxy, SELECTION_IOUS)
             )
-    return {CLASS_NAMES[c]: float(average_precision(per_class[c])[0]) for c in range(n_classes)}
+    ap = {CLASS_NAMES[c]: average_precision(per_class[c]) for c in range(n_classes)}
+    out = {name: float(v[0]) for name, v in ap.items()}
+    out.update({f"Person@{iou:g}": float(v) for iou, v in zip(SELECTION_IOUS[1:], ap["Person"][1:], strict=True)})
+    return out
 
 
 # ---------------------------------------------------------------------------------------------- export
@@ -342,6 +408,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--init-from", type=Path, default=None,
                     help="start from this checkpoint's weights (a continuation phase with its own schedule)")
     ap.add_argument("--max-steps", type=int, default=0, help="stop after this many steps (smoke runs)")
+    ap.add_argument("--giou-weight", type=float, default=0.0,
+                    help="weight of a GIoU loss on the decoded boxes (0: off, the L1 losses only)")
+    ap.add_argument("--box-radius", type=int, default=0,
+                    help="also train the boxes on cells this many cells around each centre (for --giou-weight)")
+    ap.add_argument("--min-radius", type=int, default=0,
+                    help="smallest heatmap Gaussian radius in cells (0: CenterNet's rule alone)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     torch.set_num_threads(args.threads)
@@ -389,13 +461,14 @@ def main(argv: list[str] | None = None) -> int:
     for epoch in range(args.epochs):
         net.train()
         order = rng.permutation(len(train))
-        t_epoch, sums = time.monotonic(), np.zeros(4)
+        t_epoch, sums = time.monotonic(), np.zeros(5)
         for b in range(steps_per_epoch):
-            batch = make_batch(train, order[b * args.batch : (b + 1) * args.batch], tuple(args.crop), rng, n_classes)
+            batch = make_batch(train, order[b * args.batch : (b + 1) * args.batch], tuple(args.crop), rng, n_classes,
+                               args.min_radius, args.box_radius)
             for g in opt.param_groups:
                 g["lr"] = lr_at(step)
             logits, reg_pred = net(batch[0])
-            loss, parts = centernet_loss(logits, reg_pred, *batch[1:])
+            loss, parts = centernet_loss(logits, reg_pred, *batch[1:], giou_weight=args.giou_weight)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
@@ -404,8 +477,8 @@ def main(argv: list[str] | None = None) -> int:
             step += 1
             if step % 20 == 0:
                 m = sums / (b + 1)
-                log.info("ep %d step %d loss %.3f (focal %.3f wh %.3f off %.3f) lr %.2e %.2fs/step", epoch, step,
-                         *m, lr_at(step), (time.monotonic() - t_epoch) / (b + 1))
+                log.info("ep %d step %d loss %.3f (focal %.3f wh %.3f off %.3f giou %.3f) lr %.2e %.2fs/step", epoch,
+                         step, *m, lr_at(step), (time.monotonic() - t_epoch) / (b + 1))
             elapsed = time.monotonic() - t_start
             if (args.max_steps and step >= args.max_steps) or elapsed > budget_s:
                 stop = True

@@ -1,0 +1,65 @@
+"""The training script's box targets and GIoU loss (tools/train_detector.py; needs torch, skipped without it)."""
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+TOOLS = Path(__file__).resolve().parents[2] / "tools"
+
+
+@pytest.fixture(scope="module")
+def td():
+    spec = importlib.util.spec_from_file_location("train_detector", TOOLS / "train_detector.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["train_detector"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def targets(td, boxes, **kw):
+    boxes = np.asarray(boxes, np.float32)
+    return td.build_targets(boxes, np.zeros(len(boxes), int), np.zeros((0, 4), np.float32), (16, 16), 4, **kw)
+
+
+def test_neighbour_cells_point_back_to_the_centre(td):
+    # box 8..20 x 10..30 px = cells 2..5 x 2.5..7.5: centre (3.5, 5.0) in cell (3, 5)
+    heat, valid, reg, centre, weight = targets(td, [[8, 10, 20, 30]], box_radius=1)
+    assert centre.sum() == 1 and centre[5, 3] == 1
+    cells = np.argwhere(weight > 0)
+    assert len(cells) == 9 and weight.sum() == pytest.approx(1.0)
+    for jy, jx in cells:  # every trained cell decodes to the same box
+        np.testing.assert_allclose(reg[:, jy, jx], [3.0, 5.0, 3.5 - jx, 5.0 - jy], atol=1e-6)
+    assert weight[5, 3] == weight.max()
+
+
+def test_defaults_train_the_centre_only(td):
+    heat, valid, reg, centre, weight = targets(td, [[8, 10, 20, 30]])
+    np.testing.assert_array_equal(weight, centre)
+    wide = targets(td, [[8, 10, 14, 22]], min_radius=1)[0][0]
+    narrow = targets(td, [[8, 10, 14, 22]])[0][0]  # a 1.5 x 3 cell box: CenterNet radius 0
+    assert (narrow > 0).sum() == 1 and (wide > 0).sum() == 9 and wide.max() == 1.0
+
+
+def test_small_object_keeps_its_cells_next_to_a_large_one(td):
+    big, small = [0, 0, 64, 64], [36, 36, 44, 44]  # small centre (10, 10) inside big's, big centre (8, 8)
+    _, _, reg, centre, weight = targets(td, [small, big], box_radius=2)
+    assert centre[10, 10] == 1 and centre[8, 8] == 1
+    np.testing.assert_allclose(reg[:2, 9, 9], [2.0, 2.0])  # in both regions: the small box keeps it
+    np.testing.assert_allclose(reg[:2, 8, 8], [16.0, 16.0])  # the big box's centre is not taken over
+
+
+def test_giou_loss(td):
+    reg = torch.zeros(1, 4, 2, 2)
+    reg[0, :, 0, 0] = torch.tensor([2.0, 2.0, 0.5, 0.5])
+    weight = torch.zeros(1, 2, 2)
+    weight[0, 0, 0] = 1.0
+    assert td.giou_loss(reg.clone(), reg, weight).item() == pytest.approx(0.0, abs=1e-6)
+    pred = reg.clone()
+    pred[0, 2, 0, 0] = 1.5  # shifted by half a width: IoU 1/3, hull = union, so GIoU = IoU
+    assert td.giou_loss(pred, reg, weight).item() == pytest.approx(1 - 1 / 3, abs=1e-6)
+    pred[0, 2, 0, 0] = 4.5  # disjoint: 1 - GIoU = 1 + (hull - union) / hull
+    assert td.giou_loss(pred, reg, weight).item() == pytest.approx(1 + (12 - 8) / 12, abs=1e-6)
