@@ -1,0 +1,50 @@
+"""The default pipeline on sorties rendered by independent code (tests/independent_render.py), not our simulator.
+
+Guards against tuning the defaults to ``analyzer.simulate``: a different camera model and ground, persons of
+moderate contrast (70 levels: ~3x the hot-spot threshold, which the hot-spot score calibrated on HIT-UAV rates
+only ~0.2), a DJI bracket SRT with absolute gimbal angles, the camera given as ``hfov=DEG``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from analyzer.cli import main
+from analyzer.geo.local import geodesic_distance_m
+from independent_render import Sortie, default_objects, render
+
+CASES = {
+    "nadir-hfov40-contrast70": Sortie(hfov_deg=40.0, gimbal_pitch_deg=-90.0, objects=default_objects(70.0)),
+    "oblique65-hfov32-contrast100": Sortie(
+        hfov_deg=32.0,
+        gimbal_pitch_deg=-65.0,
+        heading_deg=200.0,
+        start_along_m=-40.0,
+        duration_s=12.0,
+        objects=default_objects(100.0),
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_default_pipeline_finds_every_person(case: str, tmp_path: Path) -> None:
+    sortie = CASES[case]
+    persons = render(sortie, tmp_path / "sortie")
+    out = tmp_path / "run"
+    video = tmp_path / "sortie" / "flight.mp4"
+    assert main(["-q", "run", str(video), "--camera", f"hfov={sortie.hfov_deg:g}", "--out", str(out)]) == 0
+    candidates = pd.read_csv(out / "candidates.csv")
+    dist = [
+        [geodesic_distance_m(c.lat_deg, c.lon_deg, p["lat_deg"], p["lon_deg"]) for p in persons]
+        for c in candidates.itertuples()
+    ]
+    nearest_candidate = [min((row[j] for row in dist), default=float("inf")) for j in range(len(persons))]
+    assert all(d <= 3.0 for d in nearest_candidate), f"person -> nearest candidate, m: {nearest_candidate}"
+    false = [i for i, row in enumerate(dist) if min(row) > 3.0]
+    assert not false, f"candidates near no person (the cool rocks?): {candidates.iloc[false].to_dict('records')}"
+    run = json.loads((out / "run.json").read_text())
+    assert run["videos"][0]["video"] == "flight"
