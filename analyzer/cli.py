@@ -26,6 +26,13 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="mission-analyzer", description="Find persons in post-flight thermal drone video.")
     p.add_argument("--version", action="version", version=f"mission-analyzer {__version__}")
@@ -51,6 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument(
         "--force", action="store_true", help="replace an existing output directory of a previous run"
+    )
+    r.add_argument(
+        "--workers", type=_positive_int, default=1, help="videos of a mission folder analysed at once (default 1)"
     )
 
     s = sub.add_parser("simulate", help="write a synthetic thermal sortie with ground truth")
@@ -137,6 +147,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         force=args.force,
         progress=sys.stderr.isatty() and not args.quiet,
         argv=sys.argv,
+        workers=args.workers,
     )
     timings = doc["stage_timings"]
     fps = [

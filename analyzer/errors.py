@@ -32,6 +32,9 @@ class InputError(AnalyzerError):
         self.problem = problem
         super().__init__(f"{self.location}: {problem}")
 
+    def __reduce__(self) -> tuple[type, tuple[str, str]]:  # pickled back from a worker process (--workers)
+        return type(self), (self.location, self.problem)
+
 
 class VideoError(InputError):
     """A video or image sequence cannot be opened or decoded."""
@@ -51,6 +54,9 @@ class ConfigError(AnalyzerError):
         where = f"{self.source}: " if self.source else ""
         super().__init__(f"{where}{key}: {reason}")
 
+    def __reduce__(self) -> tuple[type, tuple[str, str, str | None]]:
+        return type(self), (self.key, self.reason, self.source)
+
 
 class OutputError(AnalyzerError):
     """An output cannot be written (exists without --force, disk error, ...)."""
@@ -59,6 +65,9 @@ class OutputError(AnalyzerError):
         self.location = str(location)
         self.problem = problem
         super().__init__(f"{self.location}: {problem}")
+
+    def __reduce__(self) -> tuple[type, tuple[str, str]]:  # pickled back from a worker process (--workers)
+        return type(self), (self.location, self.problem)
 
 
 class ModelError(AnalyzerError):

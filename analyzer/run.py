@@ -83,8 +83,11 @@ def run_mission(
     force: bool = False,
     progress: bool = False,
     argv: list[str] | None = None,
+    workers: int = 1,
 ) -> dict[str, Any]:
-    """Analyse every sortie and write the run directory; returns the run.json document."""
+    """Analyse every sortie and write the run directory; returns the run.json document.
+
+    ``workers`` > 1 analyses that many videos at once (:mod:`analyzer.parallel`; same outputs)."""
     from analyzer.report.atomic import OutputDir
     from analyzer.report.tables import DetectionTableWriter, TelemetryTableWriter, TrackTableWriter
 
@@ -99,26 +102,35 @@ def run_mission(
         local: LocalFrame | None = None
         results: list[VideoResult] = []
         collector = _build_reid_collector(cfg)
-        with (
-            DetectionTableWriter(tmp / "detections.parquet") as det_w,
-            TrackTableWriter(tmp / "tracks.parquet") as trk_w,
-            TelemetryTableWriter(tmp / "telemetry.parquet") as tel_w,
-        ):
-            writers = TableWriters(det_w, trk_w, tel_w)
-            names: set[str] = set()
-            for sortie in sorties:
-                if sortie.name in names:
-                    from analyzer.errors import InputError
+        names: set[str] = set()
+        for sortie in sorties:
+            if sortie.name in names:
+                from analyzer.errors import InputError
 
-                    raise InputError(sortie.video, f"two sorties named {sortie.name!r}; rename one")
-                names.add(sortie.name)
-                hook = (
-                    None if collector is None else (lambda ctx, st, n=sortie.name: collector.add(n, ctx, st))
-                )
-                result, local = analyze_video(
-                    sortie, cfg, camera_spec, writers, local, clock, frame_hook=hook, progress=progress
-                )
-                results.append(result)
+                raise InputError(sortie.video, f"two sorties named {sortie.name!r}; rename one")
+            names.add(sortie.name)
+        if workers > 1 and len(sorties) > 1:
+            from analyzer.parallel import analyze_in_parallel
+
+            results, local, collected = analyze_in_parallel(
+                sorties, cfg, camera_spec, tmp, clock, collector is not None, workers
+            )
+            collector = collected if collector is not None else None  # the same descriptors() as a collector's
+        else:
+            with (
+                DetectionTableWriter(tmp / "detections.parquet") as det_w,
+                TrackTableWriter(tmp / "tracks.parquet") as trk_w,
+                TelemetryTableWriter(tmp / "telemetry.parquet") as tel_w,
+            ):
+                writers = TableWriters(det_w, trk_w, tel_w)
+                for sortie in sorties:
+                    hook = (
+                        None if collector is None else (lambda ctx, st, n=sortie.name: collector.add(n, ctx, st))
+                    )
+                    result, local = analyze_video(
+                        sortie, cfg, camera_spec, writers, local, clock, frame_hook=hook, progress=progress
+                    )
+                    results.append(result)
         assert local is not None
 
         t0 = time.perf_counter()

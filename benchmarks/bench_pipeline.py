@@ -1,17 +1,24 @@
 """Whole-pipeline throughput and memory on a synthetic 640x512 sortie.
 
     python benchmarks/bench_pipeline.py [--durations 30 120] [--pipeline sar-default] [--no-clips]
+                                        [--compare-code DIR] [--repeat N]
 
 For each duration it renders a sortie (cached under benchmarks/.cache), then, each in a fresh subprocess so peak
 memory is that run's own: (1) the baseline, decoding alone with the project's video source, and (2) the whole
 `run` job. It prints frames/s per stage (from run.json's stage timings), the end-to-end frames/s of the per-frame
-part as a ratio to the decode baseline, and peak RSS, so "memory flat as the video grows" can be read off.
+part as a ratio to the decode baseline, the whole run's frames/s (clips, thumbnails, tables and reports
+included) and peak RSS, so "memory flat as the video grows" can be read off.
+
+``--compare-code DIR`` also runs the whole job with another version of the package (DIR holds its ``analyzer/``,
+e.g. ``git archive <commit> analyzer | tar -x -C DIR``), interleaved with this one's, and prints the ratio of
+the two whole-run times measured in the same benchmark run.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -77,8 +84,11 @@ def child_run(video: str, out: str, pipeline: str, clips: bool) -> None:
     )
 
 
-def in_subprocess(*args: str) -> dict:
-    out = subprocess.run([sys.executable, __file__, *args], check=True, capture_output=True, text=True)
+def in_subprocess(*args: str, code: str | None = None) -> dict:
+    env = os.environ | {"OPENCV_LOG_LEVEL": "ERROR", "OPENCV_FFMPEG_LOGLEVEL": "-8"}  # as the CLI sets them
+    if code is not None:
+        env["PYTHONPATH"] = code
+    out = subprocess.run([sys.executable, __file__, *args], check=True, capture_output=True, text=True, env=env)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -87,6 +97,8 @@ def main() -> None:
     ap.add_argument("--durations", type=float, nargs="+", default=[30.0, 120.0])
     ap.add_argument("--pipeline", default="sar-default")
     ap.add_argument("--no-clips", action="store_true")
+    ap.add_argument("--compare-code", default=None, help="a folder holding another version's analyzer/")
+    ap.add_argument("--repeat", type=int, default=1, help="whole runs per duration (and per code version)")
     ap.add_argument("--child", nargs="+")
     args = ap.parse_args()
     if args.child:
@@ -100,14 +112,16 @@ def main() -> None:
         folder = ensure_sortie(duration)
         video = str(folder / "sortie.mp4")
         base = in_subprocess("--child", "decode", video)
-        run = in_subprocess(
-            "--child",
-            "run",
-            video,
-            str(CACHE / f"run-{int(duration)}s"),
-            args.pipeline,
-            "0" if args.no_clips else "1",
-        )
+        clips = "0" if args.no_clips else "1"
+        out = str(CACHE / f"run-{int(duration)}s")
+        runs, others = [], []
+        for _ in range(args.repeat):
+            runs.append(in_subprocess("--child", "run", video, out, args.pipeline, clips))
+            if args.compare_code:
+                others.append(
+                    in_subprocess("--child", "run", video, out + "-other", args.pipeline, clips, code=args.compare_code)
+                )
+        run = min(runs, key=lambda r: r["seconds"])
         st = run["stage_timings"]
         frames = st["frames"]
         per_frame_s = sum(v["seconds"] for k, v in st.items() if isinstance(v, dict))
@@ -122,11 +136,24 @@ def main() -> None:
         print(
             f"  per-frame pipeline (all stages) {e2e:5.0f} frames/s = {e2e / base['fps']:.3f} x decode alone"
         )
+        whole = ", ".join(f"{frames / r['seconds']:.0f}" for r in runs)
         print(
-            f"  whole run incl. mission stages  {frames / run['seconds']:5.0f} frames/s   "
+            f"  whole run incl. mission stages  {whole} frames/s   "
             f"peak RSS {run['peak_rss_mb']:.0f} MB   candidates {run['candidates']}"
         )
         print(f"  mission-level stages (s): {run['mission_timings_s']}")
+        if others:
+            pairs = ", ".join(f"{o['seconds'] / r['seconds']:.2f}" for r, o in zip(runs, others, strict=True))
+            clip_pairs = ", ".join(
+                f"{o['mission_timings_s'].get('clips', 0):.1f}/{r['mission_timings_s'].get('clips', 0):.1f}"
+                for r, o in zip(runs, others, strict=True)
+            )
+            other_fps = ", ".join(f"{frames / o['seconds']:.0f}" for o in others)
+            print(
+                f"  --compare-code: whole run {other_fps} frames/s; "
+                f"its time / this time {pairs}; clips s (it/this) {clip_pairs}; "
+                f"peak RSS {min(o['peak_rss_mb'] for o in others):.0f} MB"
+            )
 
 
 if __name__ == "__main__":
