@@ -1,8 +1,13 @@
 """Per-candidate media: ``clips/rank-NN.mp4`` (the padded span, boxes and IDs drawn, a caption) and
 ``thumbs/rank-NN.png`` (the best frame: annotated full frame beside an enlarged crop around the person).
 
-Only the clip's span is decoded (:class:`~analyzer.report.media_io.SpanReader`, verified seeks) and clips are
-H.264 where an encoder is available (:class:`~analyzer.report.media_io.ClipEncoder`).
+The clips of one video are written in one sequential read of the spans they need
+(:func:`render_video_media`; :class:`~analyzer.report.media_io.SpanReader`, verified seeks): a frame several clips
+show is decoded once and rendered into each clip's canvas, and the clips' encoders (H.264 where available,
+:class:`~analyzer.report.media_io.ClipEncoder`, each its own process) run at the same time. On the 30 s benchmark
+sortie (10 clips, 2,508 clip frames from 900 video frames) that took the clip stage from 14.8 s to 5.1-7.4 s
+(measured back to back on the loaded 2-core machine): decoding 900 frames instead of 2,508, no per-frame
+allocation, and one x264 thread per encoder.
 """
 
 from __future__ import annotations
@@ -33,7 +38,7 @@ THUMB_CONTEXT = 4.0  # crop side = this x the box's larger side ...
 THUMB_MIN_CROP_PX = 48  # ... but at least this many source pixels
 FALLBACK_FPS = 10.0  # output rate when neither the container nor the table gives one
 CAPTION_BAND_PX = 22
-DEFAULT_MAX_OPEN_CLIPS = 8  # libx264 encoders running at once while the video is read (~10 MB of memory each)
+DEFAULT_MAX_OPEN_CLIPS = 8  # libx264 encoders running at once while the video is read (~20 MB private memory each)
 READ_THROUGH_GAP_S = 2.0  # spans closer than this are read as one, decoding the gap instead of seeking
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 FONT_SCALE = 0.45
