@@ -49,6 +49,12 @@ class RankParams:
     weight_contrast: float = 0.20
     min_score: float = 0.0
     max_candidates: int = 200
+    # Scene-relative evidence (0: off): a persistent track whose mean detection score is below this fraction of
+    # the sortie's strong evidence (the reference_quantile of all persistent tracks' mean scores) is not a
+    # candidate. A sortie whose persons are all faint keeps them; in a sortie with clear persons, much fainter
+    # warm clutter (sun-warmed rocks) does not crowd the list.
+    min_relative_evidence: float = 0.0
+    reference_quantile: float = 0.9
 
     @classmethod
     def from_table(cls, table: dict[str, Any], key: str = "rank") -> RankParams:
@@ -116,13 +122,41 @@ def summarize_tracks(
     return pd.DataFrame(rows, columns=TRACK_SUMMARY_COLUMNS)
 
 
-def eligible(summaries: pd.DataFrame, params: RankParams) -> pd.DataFrame:
-    keep = (
+def _persistent(summaries: pd.DataFrame, params: RankParams) -> pd.Series:
+    return (
         summaries["class_id"].isin(params.classes)
         & ((summaries["t_end_ns"] - summaries["t_start_ns"]) / NS >= params.min_track_s)
         & (summaries["n_located"] >= params.min_located_frames)
         & np.isfinite(summaries["east_m"].astype(float))
     )
+
+
+def relative_evidence(summaries: pd.DataFrame, params: RankParams) -> np.ndarray:
+    """Each track's mean detection score over the mission's strong evidence: the ``reference_quantile`` of the
+    persistent tracks' mean scores (all ones when there is no such track)."""
+    scores = summaries.loc[_persistent(summaries, params), "mean_score"].to_numpy(np.float64)
+    reference = float(np.quantile(scores, params.reference_quantile)) if len(scores) else float("nan")
+    if not np.isfinite(reference) or reference <= 0:
+        return np.ones(len(summaries))
+    return summaries["mean_score"].to_numpy(np.float64) / reference
+
+
+def faint_tracks(summaries: pd.DataFrame, params: RankParams) -> pd.DataFrame:
+    """Persistent tracks that ``min_relative_evidence`` keeps out of the candidates, with their
+    ``relative_evidence``: warm objects much fainter than the strong evidence of the same sortie."""
+    if params.min_relative_evidence <= 0:
+        return summaries.iloc[:0].assign(relative_evidence=np.zeros(0))
+    out = summaries.assign(relative_evidence=relative_evidence(summaries, params))
+    keep = _persistent(summaries, params) & (out["relative_evidence"] < params.min_relative_evidence)
+    return out[keep].reset_index(drop=True)
+
+
+def eligible(summaries: pd.DataFrame, params: RankParams) -> pd.DataFrame:
+    """Tracks that become candidates: persistent, located, of a ranked class and, with ``min_relative_evidence``
+    > 0, not much fainter than the sortie's strong evidence (:func:`faint_tracks`)."""
+    keep = _persistent(summaries, params)
+    if params.min_relative_evidence > 0:
+        keep &= relative_evidence(summaries, params) >= params.min_relative_evidence
     return summaries[keep].reset_index(drop=True)
 
 

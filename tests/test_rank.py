@@ -3,7 +3,7 @@ import pandas as pd
 
 from analyzer.geo.geolocate import GeolocationParams
 from analyzer.geo.local import LocalFrame
-from analyzer.rank import RankParams, build_candidates, group_by_place, summarize_tracks
+from analyzer.rank import RankParams, build_candidates, faint_tracks, group_by_place, summarize_tracks
 
 FPS = 10
 NS = 1_000_000_000
@@ -78,3 +78,27 @@ def test_group_by_place_is_single_linkage():
     s = pd.DataFrame({"east_m": [0.0, 5.0, 10.0, 100.0], "north_m": [0.0, 0.0, 0.0, 0.0]})
     labels = group_by_place(s, 6.0)
     assert labels[0] == labels[1] == labels[2] != labels[3]
+
+
+def _mission(scores):
+    obs = pd.concat([_track("a", i + 1, 0, 40, 20.0 * i, 0, score=s, seed=i) for i, s in enumerate(scores)])
+    cams = {"a": _cams(60)}
+    return obs, cams, summarize_tracks(obs, cams, GeolocationParams())
+
+
+def test_relative_evidence_keeps_faint_persons_of_a_faint_sortie_and_drops_faint_clutter_of_a_clear_one():
+    params = RankParams(min_relative_evidence=0.5)
+    times = {"a": np.arange(60) * (NS // FPS)}
+    # A sortie whose persons are all faint (score ~0.2): all of them stay candidates.
+    obs, cams, faint = _mission([0.2, 0.22, 0.18])
+    assert len(build_candidates(faint, obs, cams, times, LocalFrame(46.5, 8.0), params)) == 3
+    assert faint_tracks(faint, params).empty
+    # A sortie with clear persons (0.95) and two much weaker warm objects: the weak ones are left out, and listed.
+    obs, cams, clear = _mission([0.95, 0.97, 0.9, 0.3, 0.4])
+    cands = build_candidates(clear, obs, cams, times, LocalFrame(46.5, 8.0), params)
+    assert sorted(t for c in cands for t in c.track_ids) == [1, 2, 3]
+    low = faint_tracks(clear, params)
+    assert sorted(low["track_id"]) == [4, 5]
+    assert (low["relative_evidence"] < 0.5).all()
+    # Off by default: every persistent track is a candidate.
+    assert len(build_candidates(clear, obs, cams, times, LocalFrame(46.5, 8.0), RankParams())) == 5
