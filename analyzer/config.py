@@ -29,6 +29,7 @@ STAGE_TABLES = (
     "track",
     "reid",
     "geolocate",
+    "classify",
     "rules",
     "rank",
     "output",

@@ -149,6 +149,10 @@ def run_mission(
         mission_clock["reid"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
+        observations, summaries, classified = _classify(cfg, tmp, observations, summaries, results, local, person_ids)
+        mission_clock["classify"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
         events, factors = _run_rules(cfg, observations, person_ids)
         mission_clock["rules"] = time.perf_counter() - t0
 
@@ -184,6 +188,9 @@ def run_mission(
             run_doc["reid"] = {"persons": int(ids["person_id"].nunique()), "tracks": ids.to_dict("records")}
         if collector is not None:
             run_doc["outputs"] = sorted([*run_doc["outputs"], "reid.parquet"])
+        if classified is not None:
+            run_doc["classify"] = classified.summary()
+            run_doc["outputs"] = sorted([*run_doc["outputs"], "others.csv", "others.geojson"])
         from analyzer.report.runinfo import write_run_json
 
         write_run_json(tmp / "run.json", run_doc)
@@ -215,6 +222,37 @@ def _relink(cfg: PipelineConfig, observations: pd.DataFrame, collector: Any) -> 
 
     params = RelinkParams.from_config(cfg.table("reid").get("relink", {}), "reid.relink")
     return relink(observations, collector.descriptors(), params)
+
+
+def _classify(
+    cfg: PipelineConfig,
+    tmp: Path,
+    observations: pd.DataFrame,
+    summaries: pd.DataFrame,
+    results: list[VideoResult],
+    local: LocalFrame,
+    person_ids: pd.DataFrame | None,
+) -> tuple[pd.DataFrame, pd.DataFrame, Any]:
+    """``[classify]``: tracks that look like animals get another class id (both tables) and go to others.*."""
+    from analyzer.classify import run_stage
+
+    geo = GeolocationParams.from_table(cfg.table("geolocate"))
+    classified = run_stage(
+        cfg.table("classify"),
+        cfg.table("detect"),
+        observations,
+        {r.name: r.camera_enu for r in results},
+        {r.name: (r.intrinsics.fx, r.intrinsics.fy) for r in results},
+        geo.ground_elevation_m + geo.target_height_m,
+        base_dir=Path(cfg.source).parent,
+        person_ids=person_ids,
+    )
+    if classified is None:
+        return observations, summaries, None
+    from analyzer.classify.others import apply_to_run
+
+    observations, summaries = apply_to_run(tmp, classified, observations, summaries, local)
+    return observations, summaries, classified
 
 
 def _run_rules(

@@ -30,6 +30,7 @@ JSON_FILES = {
     "metrics.json": "metrics",
     "candidates.geojson": "candidates.geojson",
     "events.geojson": "events.geojson",
+    "others.geojson": "others.geojson",
 }
 PARQUET_FILES = {
     "detections.parquet": "detections.parquet",
@@ -38,6 +39,7 @@ PARQUET_FILES = {
     "reid.parquet": "reid.parquet",
 }
 CSV_FILES = {"candidates.csv": "candidates.csv"}
+TYPED_CSV_FILES = {"others.csv": "others.csv"}  # cells converted by their column's schema type
 REQUIRED_FILES = ("run.json",)
 
 
@@ -222,6 +224,51 @@ def validate_candidates_csv(path: Path, schema_name: str = "candidates.csv") -> 
     return problems[: MAX_PROBLEMS_PER_FILE + 1]
 
 
+def _typed_cell(cell: str, prop: dict[str, Any]) -> Any:
+    declared = prop.get("type", "string")
+    types = [declared] if isinstance(declared, str) else list(declared)
+    if "string" in types:
+        return cell
+    if cell == "":
+        return None
+    if "integer" in types:
+        return int(cell)
+    return float(cell)
+
+
+def validate_typed_csv(path: Path, schema_name: str) -> list[str]:
+    """A CSV whose header must be the schema's ``x-columns``; each cell is converted by its column's schema type
+    (empty -> null, integer -> int, number -> float, string kept), then each row is validated."""
+    import csv
+
+    label = path.name
+    schema = load_schema(schema_name)
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            lines = list(csv.reader(fh))
+    except (OSError, UnicodeDecodeError) as exc:
+        return [f"{label}: cannot read: {exc}"]
+    header = lines[0] if lines else []
+    if header != schema["x-columns"]:
+        return [f"{label}: header {header} differs from the schema's columns {schema['x-columns']}"]
+    problems: list[str] = []
+    for line_no, cells in enumerate(lines[1:], start=2):
+        if len(cells) != len(header):
+            problems.append(f"{label}: line {line_no}: {len(cells)} cells, expected {len(header)}")
+            continue
+        try:
+            row = {
+                name: _typed_cell(cell, schema["properties"][name]) for name, cell in zip(header, cells, strict=True)
+            }
+        except ValueError as exc:
+            problems.append(f"{label}: line {line_no}: {exc}")
+            continue
+        problems.extend(validate_instance(row, schema_name, f"{label}: line {line_no}"))
+        if len(problems) >= MAX_PROBLEMS_PER_FILE:
+            break
+    return problems[: MAX_PROBLEMS_PER_FILE + 1]
+
+
 def _referenced_media(out: Path) -> list[str]:
     """Clips/thumbnails named by candidates.geojson that do not exist."""
     path = out / "candidates.geojson"
@@ -260,6 +307,9 @@ def validate_output_dir(path: str | Path, max_rows: int | None = DEFAULT_MAX_ROW
     for name, schema in CSV_FILES.items():
         if (out / name).is_file():
             problems.extend(validate_candidates_csv(out / name, schema))
+    for name, schema in TYPED_CSV_FILES.items():
+        if (out / name).is_file():
+            problems.extend(validate_typed_csv(out / name, schema))
     problems.extend(_referenced_media(out))
     run_json = out / "run.json"
     if run_json.is_file():
