@@ -11,11 +11,14 @@ the first log it reads; here it is read before the tasks start. A worker's log r
 are sent back and re-logged in the calling process; its stage times are added up (``stage_timings`` then sum the
 workers' time, like the sequential run's).
 
-The scheduler is Dask's ``threads``: decoding and most of the detector run in OpenCV without the GIL, and on the
-2-core development machine (shared, heavily loaded while measured) the ``processes`` scheduler was no faster but
-used more CPU (each worker imports the package, ~1 CPU-s) and memory (~210 MB per worker); see
-benchmarks/bench_workers.py, which runs both. ``processes`` stays available through ``scheduler=`` (a caller's
-script then needs the usual ``if __name__ == "__main__":`` guard: Dask spawns its workers).
+The scheduler is Dask's ``processes``: on this machine's profile about half of a video's per-frame time is
+Python holding the GIL (tracker, records, writers; decoding and most of the detector run in OpenCV without it),
+so threads cannot exceed about 2x over the sequential run however many cores there are, while processes scale
+with the cores. Each worker costs its import of the package (~1 CPU-s) and ~220 MB. On the 2-core development
+machine, shared and heavily loaded while measured, neither scheduler gave a reliable speed-up
+(benchmarks/bench_workers.py runs both against the sequential run; README, Measured). ``threads`` stays
+available through ``scheduler=``. A script calling ``run_mission(..., workers=N)`` needs the usual
+``if __name__ == "__main__":`` guard: Dask spawns its worker processes.
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ from analyzer.pipeline import StageClock, VideoResult
 log = logging.getLogger(__name__)
 
 SCHEDULERS = ("processes", "threads")
-DEFAULT_SCHEDULER = "threads"
+DEFAULT_SCHEDULER = "processes"
 PARTS_DIR = ".parts"
 TABLES = ("detections", "tracks", "telemetry")
 
@@ -161,7 +164,7 @@ def analyze_in_parallel(
         for k, s in enumerate(sorties)
     ]
     log.info("analysing %d videos with %d %s workers", len(tasks), workers, scheduler)
-    parts: list[VideoPart] = list(dask.compute(*tasks, scheduler=scheduler, num_workers=workers))
+    parts: list[VideoPart] = list(dask.compute(*tasks, scheduler=scheduler, num_workers=min(workers, len(tasks))))
     for part in parts:
         for name, levelno, message in part.records:
             logging.getLogger(name).log(levelno, "%s", message)
