@@ -236,6 +236,17 @@ class MediaResult:
         return self.frames / self.seconds if self.seconds > 0 else math.nan
 
 
+@dataclass(frozen=True)
+class _ClipFormat:
+    """How a clip is encoded: frame rate, encoder choice and the width below which frames are enlarged."""
+
+    fps: float
+    codec: str
+    crf: int
+    x264_preset: str
+    min_width_px: int
+
+
 @dataclass
 class _Job:
     """One candidate's media while the video is read: what to write, and the clip's encoder once open."""
@@ -340,6 +351,7 @@ def render_video_media(
                     f"thumbs/rank-{c.rank:02d}.png" if thumbnails else None,
                 )
             )  # fmt: skip
+        fmt = _ClipFormat(fps, codec, crf, x264_preset, min_width_px)
         read_through = int(round(READ_THROUGH_GAP_S * fps))
         waves = schedule_waves([(j.first, j.last) for j in jobs], max_open_clips)
         try:
@@ -352,8 +364,7 @@ def render_video_media(
                     for index, t_s, image in reader.read_span(first, last):
                         for job in members:
                             if job.first <= index <= job.last:
-                                _feed(job, index, t_s, image, out, tracks, fps, codec, crf, x264_preset,
-                                      min_width_px)  # fmt: skip
+                                _feed(job, index, t_s, image, out, tracks, fmt)
                     for job in members:  # the segment ended (early, where the video is shorter than its header)
                         if not job.done and job.last <= last:
                             _finish(job, reader, video_path, out, thumb_size_px)
@@ -376,9 +387,8 @@ def render_video_media(
 
 
 def _feed(
-    job: _Job, index: int, t_s: float, image: np.ndarray, out: Path, tracks: pd.DataFrame, fps: float,
-    codec: str, crf: int, x264_preset: str, min_width_px: int,
-) -> None:  # fmt: skip
+    job: _Job, index: int, t_s: float, image: np.ndarray, out: Path, tracks: pd.DataFrame, fmt: _ClipFormat
+) -> None:
     """One decoded frame for ``job``: kept when it is the best frame, rendered into the clip when one is asked."""
     if index == job.plan.best_frame:
         job.best_image = image
@@ -388,9 +398,11 @@ def _feed(
         job.started = time.perf_counter()
         span = tracks[tracks["frame"].between(job.first, job.last)]
         job.overlay = TrackOverlay(span, {int(t) for t in job.candidate.track_ids})
-        scale = max(1, math.ceil(min_width_px / image.shape[1]))
+        scale = max(1, math.ceil(fmt.min_width_px / image.shape[1]))
         width, height = image.shape[1] * scale, image.shape[0] * scale + CAPTION_BAND_PX
-        job.encoder = ClipEncoder(out / job.clip_rel, width, height, fps, codec, crf, x264_preset)
+        job.encoder = ClipEncoder(
+            out / job.clip_rel, width, height, fmt.fps, fmt.codec, fmt.crf, fmt.x264_preset
+        )
         job.canvas = ClipCanvas(
             image.shape, scale, _caption(job.candidate), job.encoder.width, job.encoder.height
         )
