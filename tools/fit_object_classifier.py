@@ -1,22 +1,28 @@
-"""Fit the track-level object classifier (person vs animal) from simulated sorties; write its JSON model.
+"""Fit the track-level object classifier (animal vs person) from simulated sorties; write its JSON model file.
 
-    python tools/fit_object_classifier.py --work /tmp/classify-fit            # seeds 100-119, 60 s each
-    python tools/fit_object_classifier.py --work /tmp/classify-fit --seeds 100 101 --no-write
+    python tools/fit_object_classifier.py --work /tmp/classify-fit --hituav ../shared/data/hit-uav \
+        --report docs/measurements/classify-fit.json          # seeds 100-131, 60 s each (~1 min per seed)
 
-For each seed: a 60 s sortie with mixed clutter (the seed also draws the numbers of persons, walkers, animals and
-rocks, the altitude and the gimbal pitch range) is simulated and analysed with ``sar-default`` and the classifier
-off; every ever-confirmed track gets its feature record (``analyzer.classify.features``) and a label from the
-simulator's truth: the truth object (person in gt.txt, animal/rock in clutter_gt.txt) its matched boxes overlap at
-IoU >= 0.2 in most frames, else "other". Features and labels are cached per seed in ``--work``.
+For each seed: a 60 s sortie with mixed clutter (the seed also draws the numbers of persons, walkers, animals,
+rocks and crowns, the altitude and the gimbal pitch range) is simulated and analysed with ``sar-default`` and the
+classifier off; every ever-confirmed track gets its feature record (``analyzer.classify.track_table``) and a truth
+label from the simulator: the object (person in gt.txt, animal/rock in clutter_gt.txt) its matched boxes overlap
+at IoU >= 0.2 in most frames, else "other". Runs and labels are kept in ``--work`` (features are recomputed).
 
-The model is an L2-regularised logistic regression of "animal" on the standardised features, fitted by Newton's
-method on person and animal tracks (rocks and other tracks are reported, not fitted). Seed-wise (leave-one-seed-
-out) cross-validation gives each track a held-out probability; the shipped threshold is the largest held-out
-person-track probability times ``--margin`` above it (in log-odds), so no held-out person track is demoted. The
-report (stdout, and ``--report`` as JSON) gives held-out person-track recall, animal rejection rate, and the same
-for rocks; the final model is refitted on all seeds and written to analyzer/data/classify/object-classifier.json.
+Per non-person label (``NON_PERSON``: "animal"), an L2-regularised logistic regression of label-vs-person on the
+standardised ``MODEL_FEATURES`` plus squared size terms, fitted by Newton's method on tracks seen >= 2 s.
+Leave-one-seed-out cross-validation gives every track a held-out probability pooled over its re-identified
+individual (as the stage decides); the shipped threshold is ``--margin`` log-odds above the largest held-out
+probability of a person (an individual that is mostly a person, or a classified person track in any group), so no
+held-out person is demoted. The report gives, held out, persons kept and animals and rocks demoted, as tracks and as
+individuals; with ``--hituav``, the decision on real persons' box shapes (HIT-UAV val, annotated and as detected).
+The final model is refitted on all seeds and written to analyzer/data/classify/object-classifier.json.
 
-Seeds must stay disjoint from the demo (7), seed 11 and the test seeds.
+Left out after measurement: thermal contrast and view depression as features (with them a lying person of
+moderate contrast in the independently rendered sortie of tests/test_independent_sortie.py scored P(animal) 0.96),
+and a "rock" model (it demoted that sortie's lying persons as rocks at P 0.996).
+
+Seeds must stay disjoint from the demo (7), seed 11 and the test seeds (``RESERVED_SEEDS``).
 """
 
 from __future__ import annotations
@@ -43,9 +49,10 @@ log = logging.getLogger("fit_object_classifier")
 RESERVED_SEEDS = frozenset(range(0, 14))  # the demo (7), seed 11 and the seeds the tests simulate (0-6, 9, 12, 13)
 LABEL_IOU = 0.2
 PERSON, ANIMAL, ROCK, OTHER = "person", "animal", "rock", "other"
-NON_PERSON = (ANIMAL, ROCK)  # one model each, fitted against persons
+NON_PERSON = (ANIMAL,)  # one model per label, fitted against persons (a rock model demoted still persons: see docs)
 L2 = 1.0  # ridge penalty on the standardised coefficients
 MIN_DURATION_S = 2.0  # as [classify] min_duration_s: shorter tracks are not classified themselves
+MODEL_FEATURES = tuple(f for f in FEATURES if f not in ("contrast", "depression_deg"))  # see the docstring
 QUADRATIC = ("size_m", "long_m")  # an animal is bigger than a standing person and smaller than a lying one
 
 
@@ -154,11 +161,11 @@ def fit_logistic(x: np.ndarray, y: np.ndarray, l2: float = L2, iters: int = 50) 
     mean, scale = x.mean(axis=0), x.std(axis=0)
     scale = np.where(scale > 0, scale, 1.0)
     shell = LogisticModel(
-        FEATURES,
+        MODEL_FEATURES,
         tuple(mean),
         tuple(scale),
         0.0,
-        (0.0,) * len(FEATURES),
+        (0.0,) * len(MODEL_FEATURES),
         0.5,
         quadratic=QUADRATIC,
         coef_quadratic=(0.0,) * len(QUADRATIC),
@@ -175,7 +182,7 @@ def fit_logistic(x: np.ndarray, y: np.ndarray, l2: float = L2, iters: int = 50) 
         w -= step
         if np.abs(step).max() < 1e-9:
             break
-    n = len(FEATURES)
+    n = len(MODEL_FEATURES)
     return replace(shell, intercept=float(w[0]), coef=tuple(w[1 : n + 1]), coef_quadratic=tuple(w[n + 1 :]))
 
 
@@ -196,7 +203,7 @@ def fit_rows(records: pd.DataFrame, label: str) -> LogisticModel:
     """The ``label``-vs-person model fitted on ``records``' training rows, its domain the 1-99 % range of their
     views."""
     fit = records[training_rows(records, label)]
-    model = fit_logistic(fit[list(FEATURES)].to_numpy(float), (fit["truth"] == label).to_numpy(float))
+    model = fit_logistic(fit[list(MODEL_FEATURES)].to_numpy(float), (fit["truth"] == label).to_numpy(float))
     lo, hi = DOMAIN_QUANTILES
     domain = tuple((c, round(float(fit[c].quantile(lo)), 2), round(float(fit[c].quantile(hi)), 2)) for c in DOMAIN)
     return replace(model, label=label, domain=domain)

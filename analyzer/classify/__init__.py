@@ -4,11 +4,14 @@ A hot-spot (or any thermal) detector cannot tell a deer from a person in one fra
 metre across. Over a track the difference shows: a deer is longer (1.0-1.8 m body and head) than a standing or
 sitting person, and it grazes — slow, turning, stopping — where a person stands still, or walks fast and straight.
 This stage runs after tracking, geolocation and re-identification, on each ever-confirmed track's matched frames
-(``analyzer.classify.features``): physical size and elongation at the frame's slant sample distance, thermal
-contrast, and motion on the ground in metres and seconds. A logistic model (``analyzer.classify.model``, fitted by
-``tools/fit_object_classifier.py`` on simulated sorties disjoint from the demo and the tests) gives P(animal).
+(``analyzer.classify.features``): physical size and elongation at the frame's slant sample distance, box-shape
+change, and motion on the ground in metres and seconds. A logistic model per non-person label
+(``analyzer.classify.model``, fitted by ``tools/fit_object_classifier.py`` on simulated sorties disjoint from the
+demo and the tests; the shipped file has one label, "animal") gives P(label). Thermal contrast and view angle are
+measured but not used by the shipped model: both depend on the scene and camera more than on the object, and with
+them a lying person of moderate contrast in an independently rendered sortie looked like a deer.
 
-Demote, never delete: a track with P(animal) >= threshold gets ``class_id`` (10 by default) in tracks.parquet
+Demote, never delete: a track with P(label) >= threshold gets ``class_id`` (10 by default) in tracks.parquet
 and on its detections in detections.parquet, so it is not a person candidate and not a person in the metrics; it
 is written to ``others.geojson`` / ``others.csv`` (what it is, probability, time span, position) for the
 coordinator to check. The threshold the model ships with is the most conservative one: on held-out seeds no
@@ -16,8 +19,9 @@ person reached it. Tracks seen for less than ``min_duration_s`` are not classifi
 little motion to measure); re-identification pools a person's (or an animal's) tracks, so the decision is taken
 once per individual on all of its tracks, and a short fragment follows its individual.
 
-The model was fitted on tracks of the hot-spot detector (its box sizes and contrast); with another detector the
-stage classifies nothing and says so in run.json's warnings.
+The model was fitted on tracks of the hot-spot detector (its box sizes); with another detector the stage classifies
+nothing and says so in run.json's warnings. Views outside the fitted slant ranges and depressions (the model's
+``domain``) are not classified either.
 
 Class ids: 0 person, 1 car, 2 bicycle, 3 other vehicle (the learned detector's classes), 10 warm non-person
 (``[classify] class_id``).

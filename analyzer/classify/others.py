@@ -1,7 +1,7 @@
 """What the classifier demoted, kept for the coordinator: ``others.geojson`` and ``others.csv``; and the class id
 of the demoted tracks written back into tracks.parquet and detections.parquet.
 
-One row (one Point feature) per demoted track, in time order: what it is (``label``: "animal" or "rock"), the
+One row (one Point feature) per demoted track, in time order: what it is (``label``, e.g. "animal"), the
 classifier's probability (pooled over the tracks re-identification made one individual), video, track id, time
 span, fused position with its 95 % radius, and the size and speed the decision rested on.
 Schemas: ``schemas/others.geojson.schema.json`` and ``schemas/others.csv.schema.json``.

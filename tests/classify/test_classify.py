@@ -112,7 +112,7 @@ def test_demote_changes_only_the_demoted_tracks_class() -> None:
 
 def test_the_shipped_model_file_is_valid_and_uses_known_features() -> None:
     models = load_models(MODEL_PATH)
-    assert {m.label for m in models} == {"animal", "rock"}
+    assert [m.label for m in models] == ["animal"]
     for model in models:
         assert set(model.features) <= set(FEATURES) and 0.0 < model.threshold < 1.0
     doc = json.loads(MODEL_PATH.read_text())
@@ -128,7 +128,7 @@ def test_a_broken_model_file_is_refused_with_the_key(tmp_path) -> None:
         ClassifyParams(enabled=True, model=str(bad)).load()
     assert err.value.key == "classify.model"
     doc = json.loads(MODEL_PATH.read_text())
-    doc["models"][1]["threshold"] = 2
+    doc["models"][0]["threshold"] = 2
     bad.write_text(json.dumps(doc))
     with pytest.raises(ConfigError, match="threshold"):
         ClassifyParams(enabled=True, model=str(bad)).load()
