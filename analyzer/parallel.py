@@ -23,9 +23,12 @@ available through ``scheduler=``. A script calling ``run_mission(..., workers=N)
 
 from __future__ import annotations
 
+import contextlib
 import logging
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -144,12 +147,13 @@ def analyze_in_parallel(
     reid: bool,
     workers: int,
     scheduler: str = DEFAULT_SCHEDULER,
+    progress: bool = False,
 ) -> tuple[list[VideoResult], LocalFrame, CollectedDescriptors | None]:
     """Analyse ``sorties`` with ``workers`` Dask workers and write the three tables under ``tmp``.
 
     Returns the per-video results in ``sorties`` order, the mission's local frame and, with ``reid``, the
     descriptors of all videos. ``clock`` receives the summed stage times. A video's error is raised as is
-    (the first failing video in Dask's order of completion)."""
+    (the first failing video in Dask's order of completion). ``progress``: a bar of the videos done."""
     if scheduler not in SCHEDULERS:
         raise ValueError(f"scheduler must be one of {SCHEDULERS}, got {scheduler!r}")
     import dask
@@ -164,7 +168,10 @@ def analyze_in_parallel(
         for k, s in enumerate(sorties)
     ]
     log.info("analysing %d videos with %d %s workers", len(tasks), workers, scheduler)
-    parts: list[VideoPart] = list(dask.compute(*tasks, scheduler=scheduler, num_workers=min(workers, len(tasks))))
+    with _videos_done_bar(progress, [t.key for t in tasks]):
+        parts: list[VideoPart] = list(
+            dask.compute(*tasks, scheduler=scheduler, num_workers=min(workers, len(tasks)))
+        )
     for part in parts:
         for name, levelno, message in part.records:
             logging.getLogger(name).log(levelno, "%s", message)
@@ -177,6 +184,26 @@ def analyze_in_parallel(
     _remove_parts(parts_root, len(sorties))
     collected = CollectedDescriptors([p.descriptors or {} for p in parts]) if reid else None
     return [p.result for p in parts], local, collected
+
+
+@contextlib.contextmanager
+def _videos_done_bar(show: bool, keys: list[Any]) -> Iterator[None]:
+    """A tqdm bar (stderr) advanced as each video's task finishes; the workers show none of their own."""
+    if not show:
+        yield
+        return
+    from dask.callbacks import Callback
+    from tqdm import tqdm
+
+    wanted = set(keys)
+    with tqdm(total=len(keys), unit="video", desc="videos", leave=False) as bar:
+
+        def done(key: Any, *_: Any) -> None:
+            if key in wanted:
+                bar.update(1)
+
+        with Callback(posttask=done):
+            yield
 
 
 def concat_parquet(sources: list[Path], dest: Path) -> None:

@@ -113,7 +113,7 @@ def run_mission(
             from analyzer.parallel import analyze_in_parallel
 
             results, local, collected = analyze_in_parallel(
-                sorties, cfg, camera_spec, tmp, clock, collector is not None, workers
+                sorties, cfg, camera_spec, tmp, clock, collector is not None, workers, progress=progress
             )
             collector = collected if collector is not None else None  # the same descriptors() as a collector's
         else:
