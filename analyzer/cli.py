@@ -61,7 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument(
         "--workers", type=_positive_int, default=1,
-        help="videos of a mission folder analysed at once, each in its own process (default 1)",
+        help="videos of a mission folder analysed at once (default 1)",
     )
 
     s = sub.add_parser("simulate", help="write a synthetic thermal sortie with ground truth")

@@ -11,13 +11,13 @@ the first log it reads; here it is read before the tasks start. A worker's log r
 are sent back and re-logged in the calling process; its stage times are added up (``stage_timings`` then sum the
 workers' time, like the sequential run's).
 
-The scheduler is Dask's ``processes``: on this machine's profile about half of a video's per-frame time is
-Python holding the GIL (tracker, records, writers; decoding and most of the detector run in OpenCV without it),
-so threads cannot exceed about 2x over the sequential run however many cores there are, while processes scale
-with the cores. Each worker costs its import of the package (~1 CPU-s) and ~220 MB. On the 2-core development
-machine, shared and heavily loaded while measured, neither scheduler gave a reliable speed-up
-(benchmarks/bench_workers.py runs both against the sequential run; README, Measured). ``threads`` stays
-available through ``scheduler=``. A script calling ``run_mission(..., workers=N)`` needs the usual
+The scheduler is Dask's ``threads``, picked by measurement (benchmarks/bench_workers.py, which runs both against
+the sequential run, interleaved): on the 2-core development machine, shared and loaded while measured, 2 x 60 s
+sorties ran at 0.74-1.60x (median 1.11x) the sequential speed with threads and 0.75-1.40x (median 0.91x) with
+processes, which also cost each worker its import of the package (~1 CPU-s) and ~220 MB. Decoding and most of
+the detector run in OpenCV without the GIL; about half of the per-frame time is Python holding it (tracker,
+records, writers), so on a machine with many idle cores ``processes`` (``scheduler=``) would scale further than
+threads, which cap near 2x. A script calling it with ``processes`` needs the usual
 ``if __name__ == "__main__":`` guard: Dask spawns its worker processes.
 """
 
@@ -40,7 +40,7 @@ from analyzer.pipeline import StageClock, VideoResult
 log = logging.getLogger(__name__)
 
 SCHEDULERS = ("processes", "threads")
-DEFAULT_SCHEDULER = "processes"
+DEFAULT_SCHEDULER = "threads"
 PARTS_DIR = ".parts"
 TABLES = ("detections", "tracks", "telemetry")
 

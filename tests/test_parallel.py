@@ -51,28 +51,28 @@ def runs(mission: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path,
     common = ["--pipeline", str(pipeline)]  # not -q: it would keep warnings out of run.json too
     assert main(["run", str(mission), "--out", str(root / "seq"), *common]) == 0
     assert main(["run", str(mission), "--out", str(root / "par"), "--workers", "2", *common]) == 0
-    with _scheduler("threads"):
-        assert main(["run", str(mission), "--out", str(root / "thr"), "--workers", "2", *common]) == 0
-    return root / "seq", root / "par", root / "thr"
+    with _scheduler("processes"):
+        assert main(["run", str(mission), "--out", str(root / "proc"), "--workers", "2", *common]) == 0
+    return root / "seq", root / "par", root / "proc"
 
 
 def test_parallel_run_writes_the_sequential_outputs(runs: tuple[Path, Path, Path]) -> None:
-    seq, par, thr = runs
+    seq, par, proc = runs
     for table in ("detections", "tracks", "telemetry"):
         a, b = pd.read_parquet(seq / f"{table}.parquet"), pd.read_parquet(par / f"{table}.parquet")
         assert len(a) and set(a["video"]) == {"a", "b"}
         pd.testing.assert_frame_equal(a, b)
-        pd.testing.assert_frame_equal(a, pd.read_parquet(thr / f"{table}.parquet"))
-    assert (seq / "candidates.csv").read_text() == (thr / "candidates.csv").read_text()
+        pd.testing.assert_frame_equal(a, pd.read_parquet(proc / f"{table}.parquet"))
+    assert (seq / "candidates.csv").read_text() == (proc / "candidates.csv").read_text()
     warnings = json.loads((seq / "run.json").read_text())["warnings"]
     assert any("not UTF-8" in w for w in warnings)
-    assert json.loads((thr / "run.json").read_text())["warnings"] == warnings
+    assert json.loads((proc / "run.json").read_text())["warnings"] == warnings  # back from the worker processes
     assert (seq / "candidates.csv").read_text() == (par / "candidates.csv").read_text()
     assert (seq / "candidates.geojson").read_text() == (par / "candidates.geojson").read_text()
     doc_seq, doc_par = (json.loads((d / "run.json").read_text()) for d in (seq, par))
     assert doc_par["videos"] == doc_seq["videos"]
     assert doc_par["reid"] == doc_seq["reid"]  # re-identification once, across both videos
-    assert doc_par["warnings"] == doc_seq["warnings"]  # the worker processes' warnings come back
+    assert doc_par["warnings"] == doc_seq["warnings"]
     assert doc_par["stage_timings"]["frames"] == doc_seq["stage_timings"]["frames"]
     assert sorted(p.name for p in (par / "thumbs").iterdir()) == sorted(p.name for p in (seq / "thumbs").iterdir())
     assert not list(par.glob(".parts*")) and not list(par.parent.glob(".par.partial-*"))
