@@ -29,6 +29,7 @@ from analyzer.geo.local import LocalFrame
 from analyzer.records import Candidate
 
 NS = 1_000_000_000
+FAINT_CLASS_ID = 11  # tracks the scene-relative evidence gate keeps out of the candidates (run.json "faint")
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,7 @@ from analyzer.geo.geolocate import GeolocationParams
 from analyzer.geo.local import LocalFrame
 from analyzer.mission import Sortie
 from analyzer.pipeline import StageClock, VideoResult, analyze_video
-from analyzer.rank import RankParams, build_candidates, summarize_tracks
+from analyzer.rank import FAINT_CLASS_ID, RankParams, build_candidates, faint_tracks, summarize_tracks
 from analyzer.records import Candidate
 
 log = logging.getLogger(__name__)
@@ -150,6 +150,7 @@ def run_mission(
 
         t0 = time.perf_counter()
         observations, summaries, classified = _classify(cfg, tmp, observations, summaries, results, local, person_ids)
+        observations, summaries, faint = _demote_faint(tmp, observations, summaries, rank_params, classified, local)
         mission_clock["classify"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
@@ -190,6 +191,9 @@ def run_mission(
             run_doc["outputs"] = sorted([*run_doc["outputs"], "reid.parquet"])
         if classified is not None:
             run_doc["classify"] = classified.summary()
+        if faint is not None:
+            run_doc["faint"] = faint
+        if classified is not None or faint is not None:
             run_doc["outputs"] = sorted([*run_doc["outputs"], "others.csv", "others.geojson"])
         from analyzer.report.runinfo import write_run_json
 
@@ -253,6 +257,48 @@ def _classify(
 
     observations, summaries = apply_to_run(tmp, classified, observations, summaries, local)
     return observations, summaries, classified
+
+
+def _demote_faint(
+    tmp: Path,
+    observations: pd.DataFrame,
+    summaries: pd.DataFrame,
+    rank_params: RankParams,
+    classified: Any,
+    local: LocalFrame,
+) -> tuple[pd.DataFrame, pd.DataFrame, dict[str, Any] | None]:
+    """``[rank] min_relative_evidence``: persistent tracks much fainter than the sortie's strong evidence get
+    ``FAINT_CLASS_ID`` (both tables) and go to ``others.*`` (label "faint") next to what the classifier demoted."""
+    if rank_params.min_relative_evidence <= 0:
+        return observations, summaries, None
+    from analyzer.classify.others import faint_rows, other_rows, relabel_tracks, write_others
+
+    faint = faint_tracks(summaries, rank_params)
+    relabel_tracks(tmp, observations, faint, FAINT_CLASS_ID)
+    keys = pd.MultiIndex.from_frame(faint[["video", "track_id"]])
+
+    def demoted(table: pd.DataFrame) -> pd.DataFrame:
+        hit = pd.MultiIndex.from_frame(table[["video", "track_id"]]).isin(keys)
+        return table.assign(class_id=table["class_id"].where(~hit, FAINT_CLASS_ID))
+
+    observations, summaries = demoted(observations), demoted(summaries)
+    rows = faint_rows(faint, local)
+    if classified is not None:
+        rows = sorted(other_rows(classified, summaries, local) + rows, key=lambda r: (r["t_start_s"], r["video"]))
+    write_others(tmp, rows)
+    return (
+        observations,
+        summaries,
+        {
+            "class_id": FAINT_CLASS_ID,
+            "min_relative_evidence": rank_params.min_relative_evidence,
+            "reference_quantile": rank_params.reference_quantile,
+            "tracks": [
+                {"video": str(r.video), "track_id": int(r.track_id), "relative_evidence": round(r.relative_evidence, 4)}
+                for r in faint.itertuples()
+            ],
+        },
+    )
 
 
 def _run_rules(

@@ -117,11 +117,50 @@ def _rounded(name: str, value: Any) -> Any:
     return round(f, _DECIMALS.get(name, 2)) if np.isfinite(f) else None
 
 
+def faint_rows(faint: pd.DataFrame, local: LocalFrame) -> list[dict[str, Any]]:
+    """``others.csv`` rows (label "faint", no probability, size and speed unknown) for the track summaries that
+    the ranking's scene-relative evidence gate left out of the candidates (:func:`analyzer.rank.faint_tracks`)."""
+    if faint.empty:
+        return []
+    rows = faint.sort_values(["t_start_ns", "video", "track_id"], kind="stable")
+    east, north = rows["east_m"].to_numpy(np.float64), rows["north_m"].to_numpy(np.float64)
+    latlon = local.to_wgs84(east, north)[:, :2]
+    nan = float("nan")
+    return [
+        {
+            "label": "faint",
+            "probability": nan,
+            "video": str(r.video),
+            "track_id": int(r.track_id),
+            "t_start_s": r.t_start_ns / NS,
+            "t_end_s": r.t_end_ns / NS,
+            "frame_start": int(r.frame_start),
+            "frame_end": int(r.frame_end),
+            "lat_deg": float(latlon[k, 0]),
+            "lon_deg": float(latlon[k, 1]),
+            "east_m": float(east[k]),
+            "north_m": float(north[k]),
+            "uncertainty_95_m": float(r.uncertainty_95_m),
+            "n_frames": int(r.n_matched),
+            "size_m": nan,
+            "long_m": nan,
+            "speed_mps": nan,
+        }
+        for k, r in enumerate(rows.itertuples())
+    ]
+
+
 def relabel_tables(out_dir: Path, observations: pd.DataFrame, result: Classification) -> dict[str, int]:
     """Give the demoted tracks' rows in tracks.parquet, and the detections they matched in detections.parquet,
-    ``result.class_id``; each file is rewritten row group by row group into a temporary file, then renamed.
-    Returns the number of rows changed per file."""
-    demoted = result.demoted[list(KEY_COLUMNS)]
+    ``result.class_id`` (see :func:`relabel_tracks`)."""
+    return relabel_tracks(out_dir, observations, result.demoted[list(KEY_COLUMNS)], result.class_id)
+
+
+def relabel_tracks(out_dir: Path, observations: pd.DataFrame, demoted: pd.DataFrame, class_id: int) -> dict[str, int]:
+    """Give the rows of the tracks ``demoted`` (columns video, track_id) in tracks.parquet, and the detections they
+    matched in detections.parquet, ``class_id``; each file is rewritten row group by row group into a temporary
+    file, then renamed. Returns the number of rows changed per file."""
+    demoted = demoted[list(KEY_COLUMNS)]
     if demoted.empty:
         return {"tracks.parquet": 0, "detections.parquet": 0}
     track_keys = pd.MultiIndex.from_frame(demoted)
@@ -129,9 +168,9 @@ def relabel_tables(out_dir: Path, observations: pd.DataFrame, result: Classifica
     rows = rows[rows["det_index"] >= 0]
     det_keys = pd.MultiIndex.from_frame(rows[["video", "frame", "det_index"]].astype({"det_index": np.int64}))
     return {
-        "tracks.parquet": _relabel(out_dir / "tracks.parquet", list(KEY_COLUMNS), track_keys, result.class_id),
+        "tracks.parquet": _relabel(out_dir / "tracks.parquet", list(KEY_COLUMNS), track_keys, class_id),
         "detections.parquet": _relabel(
-            out_dir / "detections.parquet", ["video", "frame", "det_index"], det_keys, result.class_id
+            out_dir / "detections.parquet", ["video", "frame", "det_index"], det_keys, class_id
         ),
     }
 

@@ -317,6 +317,13 @@ def evaluate_run(
     gt = gt[gt["frame"] % stride == 0]  # only the frames the run analysed
     person_dets = dets[(dets["class_id"] == PERSON_CLASS_ID) & (dets["score"] >= CONFIDENCE_THRESHOLD)]
     detection = detection_metrics(person_dets, gt, min_visibility=min_visibility)
+    # The detector's own output: also the person detections that track-level stages (the object classifier,
+    # the scene-relative evidence gate) demoted to another class id afterwards.
+    demoted_ids = {int(run[k]["class_id"]) for k in ("classify", "faint") if isinstance(run.get(k), dict)}
+    as_detected = dets[
+        dets["class_id"].isin({PERSON_CLASS_ID} | demoted_ids) & (dets["score"] >= CONFIDENCE_THRESHOLD)
+    ]
+    detection_raw = detection_metrics(as_detected, gt, min_visibility=min_visibility)
     # What a reviewer is shown: the boxes of confirmed tracks in the frames a detection updated them.
     shown = tracks[tracks["confirmed"] & tracks["matched"] & (tracks["class_id"] == PERSON_CLASS_ID)]
     tracked = detection_metrics(
@@ -338,6 +345,7 @@ def evaluate_run(
         "truth_dir": str(truth_dir),
         "video": video,
         "detection": detection,
+        "detection_as_detected": detection_raw,
         "tracked_detection": tracked,
         "persons_total": len(per_person),
         "persons_found": sum(p["found"] for p in per_person),
@@ -360,8 +368,9 @@ def format_metrics(m: dict[str, Any]) -> str:
         f"{label} @IoU {d['iou_threshold']} conf>={d['confidence_threshold']}: "
         f"P {d['precision']:.3f}  R {d['recall']:.3f}  F1 {d['f1']:.3f}  (TP {d['tp']} FP {d['fp']} FN {d['fn']})"
         for label, d in (
-            ("detector          ", m["detection"]),
-            ("confirmed tracks  ", m["tracked_detection"]),
+            ("detector, as detected    ", m.get("detection_as_detected", m["detection"])),
+            ("detector, after demotions", m["detection"]),
+            ("confirmed tracks         ", m["tracked_detection"]),
         )
     ] + [
         f"persons found: {m['persons_found']}/{m['persons_total']}   geolocation error median {g['median_error_m']} m,"
