@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from independent_render import Sortie, default_objects, render
 
 from analyzer.cli import main
 from analyzer.geo.local import geodesic_distance_m
-from independent_render import Sortie, default_objects, render
 
 CASES = {
     "nadir-hfov40-contrast70": Sortie(hfov_deg=40.0, gimbal_pitch_deg=-90.0, objects=default_objects(70.0)),
