@@ -125,9 +125,12 @@ def configure_logging(verbose: int, quiet: bool) -> None:
             "%(levelname)s: %(message)s" if verbose < 2 else "%(levelname)s %(name)s: %(message)s"
         )
     )
+    # The terminal's verbosity is the handler's; the package logger passes warnings on at any verbosity, so a
+    # quiet run still records them in run.json (analyzer.run collects them with its own handler).
+    handler.setLevel(level)
     root = logging.getLogger("analyzer")
     root.handlers[:] = [handler]
-    root.setLevel(level)
+    root.setLevel(min(level, logging.WARNING))
 
 
 def cmd_run(args: argparse.Namespace) -> int:

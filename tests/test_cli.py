@@ -187,3 +187,16 @@ def test_folder_of_sorties_is_one_mission(sortie: Path, tmp_path: Path) -> None:
         rows = list(csv.DictReader(fh))
     assert rows, "the simulated persons give candidates"
     assert all("also seen as b#" in row["notes"] for row in rows)  # one candidate per place, not one per video
+
+
+def test_quiet_terminal_still_records_warnings_for_run_json(capsys: pytest.CaptureFixture[str]) -> None:
+    import logging
+
+    from analyzer.cli import configure_logging
+    from analyzer.run import _collect_warnings
+
+    configure_logging(verbose=0, quiet=True)
+    with _collect_warnings() as warnings:
+        logging.getLogger("analyzer.telemetry").warning("log has no gimbal angles: nadir assumed")
+    assert warnings == ["log has no gimbal angles: nadir assumed"]
+    assert "nadir" not in capsys.readouterr().err  # -q: the terminal shows errors only
