@@ -199,9 +199,9 @@ def run_mission(
 
         write_run_json(tmp / "run.json", run_doc)
         if output.validate:
-            from analyzer.report.validate import validate_output_dir
+            from analyzer.report.validate import RUN_MAX_ROWS, validate_output_dir
 
-            problems = validate_output_dir(tmp)
+            problems = validate_output_dir(tmp, max_rows=RUN_MAX_ROWS)
             if problems:
                 from analyzer.errors import OutputError
 

@@ -22,6 +22,7 @@ import pandas as pd
 from analyzer.errors import InputError
 
 DEFAULT_MAX_ROWS = 1000  # rows per table also run through jsonschema (evenly spaced, first and last included)
+RUN_MAX_ROWS = 100  # what `run` samples after writing: every row's columns are still checked, vectorised
 MAX_PROBLEMS_PER_FILE = 20
 
 # output file -> schema name (schemas/<name>.schema.json)
@@ -63,8 +64,7 @@ def _validator(name: str) -> Any:
     import jsonschema
 
     schema = load_schema(name)
-    cls = jsonschema.validators.validator_for(schema)
-    cls.check_schema(schema)
+    cls = jsonschema.validators.validator_for(schema)  # the schemas themselves are checked in tests/test_schemas.py
     return cls(schema, format_checker=cls.FORMAT_CHECKER)
 
 
