@@ -132,11 +132,7 @@ class PoseFlag(enum.IntFlag):
     AIRCRAFT_ATTITUDE_ASSUMED = 16  # no aircraft attitude in the log (level flight assumed)
 
 
-POSE_FIELDS = (
-    "lat_deg",
-    "lon_deg",
-    "alt_rel_m",
-    "alt_msl_m",
+ANGLE_FIELDS = (
     "aircraft_roll_deg",
     "aircraft_pitch_deg",
     "aircraft_yaw_deg",
@@ -144,6 +140,7 @@ POSE_FIELDS = (
     "gimbal_pitch_deg",
     "gimbal_yaw_deg",
 )
+POSE_FIELDS = ("lat_deg", "lon_deg", "alt_rel_m", "alt_msl_m", *ANGLE_FIELDS)
 
 
 @dataclass(frozen=True)

@@ -15,20 +15,13 @@ from pathlib import Path
 import numpy as np
 
 from analyzer.geo.local import LocalFrame
+from analyzer.records import ANGLE_FIELDS, POSE_FIELDS
 from analyzer.simulate.flight import GRID_DT_S, PoseArrays, Trajectory, ou_process, wrap_deg
 from analyzer.simulate.params import SimulationParams
 
 ALT_CORRELATION_S = 15.0
 ALT_WHITE_SIGMA_M = 0.05
-ANGLE_FIELDS = (
-    "aircraft_roll_deg",
-    "aircraft_pitch_deg",
-    "aircraft_yaw_deg",
-    "gimbal_roll_deg",
-    "gimbal_pitch_deg",
-    "gimbal_yaw_deg",
-)
-CSV_COLUMNS = ("time_s", "lat_deg", "lon_deg", "alt_rel_m", "alt_msl_m", *ANGLE_FIELDS)
+CSV_COLUMNS = ("time_s", *POSE_FIELDS)
 SENSOR_WIDTH_35MM_MM = 36.0  # SRT focal_len is the 35 mm equivalent
 
 

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from analyzer.geo.local import LocalFrame
+from analyzer.records import ANGLE_FIELDS
 from analyzer.simulate.flight import PoseArrays
 from analyzer.simulate.params import SimulationParams
 from analyzer.simulate.render import TruthBox
@@ -186,14 +187,7 @@ def write_objects(
 def write_true_poses(path: Path, poses: PoseArrays, local: LocalFrame, params: SimulationParams) -> None:
     """The true camera pose of every frame (what the noisy logs measure)."""
     wgs = local.to_wgs84(poses.east_m, poses.north_m, poses.up_m)
-    names = (
-        "aircraft_roll_deg",
-        "aircraft_pitch_deg",
-        "aircraft_yaw_deg",
-        "gimbal_roll_deg",
-        "gimbal_pitch_deg",
-        "gimbal_yaw_deg",
-    )
+    names = ANGLE_FIELDS
     rows = []
     for i in range(len(poses)):
         rows.append(
