@@ -233,6 +233,24 @@ def resolve_camera(
     return preset.intrinsics().scaled_to(width, height)
 
 
+def check_camera_spec(spec: str) -> None:
+    """Refuse a ``--camera`` spec that no video could use (bad syntax, unknown preset, field of view out of range)
+    before any video is read: ConfigError as :func:`resolve_camera` would raise it later."""
+    text = spec.strip()
+    if "=" in text:
+        values = _parse_spec_values(text)
+        if values.keys() & {"hfov", "dfov"}:
+            _from_values(text, values, 640, 512)  # the range checks do not depend on the size
+        return
+    if not text:
+        raise ConfigError(SPEC_KEY, "empty camera spec")
+    table = load_presets()
+    if text.lower() not in table:
+        raise ConfigError(
+            SPEC_KEY, f"unknown camera {text!r}; known: {', '.join(sorted(table))} (or hfov=DEG)"
+        )
+
+
 def format_presets_table(presets: dict[str, CameraPreset] | None = None) -> str:
     """A plain-text table of the presets for the ``cameras`` command."""
     table = load_presets() if presets is None else presets

@@ -15,15 +15,14 @@ from pathlib import Path
 from typing import Any
 
 from analyzer import __version__
-from analyzer.errors import AnalyzerError, UsageError
+from analyzer.errors import AnalyzerError, ConfigError, UsageError
 
 log = logging.getLogger("analyzer")
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # argparse exits 2 on usage errors already; keep one line
-        self.print_usage(sys.stderr)
-        raise UsageError(message)
+    def error(self, message: str) -> None:  # one line (argparse would print the usage block first), exit 2
+        raise UsageError(f"{message} (see: {self.prog} --help)")
 
 
 def _positive_int(text: str) -> int:
@@ -134,6 +133,7 @@ def configure_logging(verbose: int, quiet: bool) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from analyzer.cameras import SPEC_KEY
     from analyzer.config import load_pipeline
     from analyzer.mission import discover_sorties
     from analyzer.run import run_mission
@@ -141,18 +141,30 @@ def cmd_run(args: argparse.Namespace) -> int:
     overrides: dict[str, dict[str, Any]] = {}
     if args.time_offset is not None:
         overrides["telemetry"] = {"time_offset_s": args.time_offset}
+    if args.camera is not None:
+        from analyzer.cameras import check_camera_spec
+
+        try:
+            check_camera_spec(args.camera)
+        except ConfigError as exc:
+            raise UsageError(f"--camera: {exc.reason}") from None
     cfg = load_pipeline(args.pipeline, overrides)
     sorties = discover_sorties(args.mission, args.video, args.log)
-    doc = run_mission(
-        sorties,
-        args.out,
-        cfg,
-        camera_spec=args.camera,
-        force=args.force,
-        progress=sys.stderr.isatty() and not args.quiet,
-        argv=sys.argv,
-        workers=args.workers,
-    )
+    try:
+        doc = run_mission(
+            sorties,
+            args.out,
+            cfg,
+            camera_spec=args.camera,
+            force=args.force,
+            progress=sys.stderr.isatty() and not args.quiet,
+            argv=sys.argv,
+            workers=args.workers,
+        )
+    except ConfigError as exc:  # a stage refused a key: say which pipeline file it came from
+        if exc.source is None and exc.key != SPEC_KEY:
+            raise ConfigError(exc.key, exc.reason, cfg.source) from exc
+        raise
     timings = doc["stage_timings"]
     fps = [
         f"{k} {v['frames_per_s']}" for k, v in timings.items() if isinstance(v, dict) and v["frames_per_s"]
@@ -272,9 +284,38 @@ COMMANDS = {
 }
 
 
+class _Terminated(BaseException):
+    """SIGTERM/SIGHUP (``kill``, ``timeout``, a batch scheduler, a closed terminal) raised in the main thread, so
+    the output directory's clean-up runs as it does for Ctrl-C."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_terminated(signum: int, _frame: Any) -> None:
+    raise _Terminated(signum)
+
+
+def _install_signal_handlers() -> dict[int, Any]:
+    """Handlers for SIGTERM/SIGHUP; returns the previous ones (main() puts them back when it returns)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return {}  # main() called from a thread: signals are handled by the main thread only
+    previous = {}
+    for name in ("SIGTERM", "SIGHUP"):
+        if hasattr(signal, name):
+            signum = getattr(signal, name)
+            previous[signum] = signal.signal(signum, _raise_terminated)
+    return previous
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     verbose = 0
+    previous_handlers = _install_signal_handlers()
     try:
         args = parser.parse_args(argv)
         verbose = args.verbose
@@ -294,8 +335,18 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("ERROR: interrupted", file=sys.stderr)
         return 130
+    except _Terminated as exc:
+        import signal
+
+        print(f"ERROR: stopped by {signal.Signals(exc.signum).name}", file=sys.stderr)
+        return 128 + exc.signum
     except SystemExit as exc:  # argparse --help / --version
         return int(exc.code or 0)
+    finally:
+        import signal
+
+        for signum, handler in previous_handlers.items():
+            signal.signal(signum, handler)
 
 
 if __name__ == "__main__":

@@ -82,6 +82,8 @@ def _read_toml(path: Path) -> dict[str, Any]:
         raise ConfigError("pipeline", "file not found", path) from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError("pipeline", f"invalid TOML: {exc}", path) from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError("pipeline", f"not UTF-8 text (byte {exc.start}); TOML files are UTF-8", path) from None
     except OSError as exc:
         raise ConfigError("pipeline", f"cannot read: {exc.strerror}", path) from None
 
@@ -107,7 +109,11 @@ def validate_tables(tables: dict[str, Any], source: str | Path) -> None:
         schema = load_schema(name)
         registry = registry.with_resource(schema["$id"], Resource.from_contents(schema))
     validator = jsonschema.Draft202012Validator(main, registry=registry)
-    errors = sorted(validator.iter_errors(tables), key=lambda e: list(map(str, e.absolute_path)))
+    # An unknown key first: it is usually a misspelling, and the "required" error it causes says less.
+    errors = sorted(
+        validator.iter_errors(tables),
+        key=lambda e: (e.validator != "additionalProperties", list(map(str, e.absolute_path))),
+    )
     if errors:
         err = errors[0]
         key = _schema_key(err)
@@ -117,6 +123,8 @@ def validate_tables(tables: dict[str, Any], source: str | Path) -> None:
                 ".".join([k for k in (key if key != "pipeline" else "",) if k] + [extra[0]]) if extra else key
             )
             raise ConfigError(key, "unknown key", source)
+        if err.validator == "required":  # most often a table given without the keys it had in sar-default
+            raise ConfigError(key, f"{err.message} (a table in a pipeline file replaces sar-default's whole)", source)
         raise ConfigError(key, err.message, source)
 
 

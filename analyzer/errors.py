@@ -45,7 +45,10 @@ class TelemetryError(InputError):
 
 
 class ConfigError(AnalyzerError):
-    """A pipeline config value is unknown or invalid; ``key`` is the dotted TOML key."""
+    """A pipeline config value is unknown or invalid; ``key`` is the dotted TOML key (exit code 2, as for the
+    command line: what the user asked for cannot be done, whatever the data)."""
+
+    exit_code = 2
 
     def __init__(self, key: str, reason: str, source: str | Path | None = None) -> None:
         self.key = key

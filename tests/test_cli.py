@@ -139,6 +139,56 @@ def test_usage_errors_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert main(["run", "x.mp4", "--out", str(tmp_path / "o"), "--pipeline", "no-such-pipeline"]) == 2
 
 
+def test_usage_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["run", "x.mp4", "--workers", "0", "--out", str(tmp_path / "o")]) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(err) == 1 and err[0].startswith("ERROR: argument --workers: must be >= 1"), err
+
+
+@pytest.mark.parametrize("spec", ["hfov=abc", "hfov=0", "hfov=200", "no-such-camera", "fov=40"])
+def test_bad_camera_is_a_usage_error_before_any_work(
+    spec: str, sortie: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["run", str(sortie / "sortie.mp4"), "--out", str(tmp_path / "o"), "--camera", spec]) == 2
+    assert _one_error_line(capsys).startswith("ERROR: --camera: ")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_pipeline_file_problems_name_the_file(
+    sortie: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    binary = tmp_path / "binary.toml"
+    binary.write_bytes(b"\xff\xfe\x00bin")
+    stage_key = tmp_path / "stage-key.toml"  # known to the schema's table, refused by the stage
+    stage_key.write_text('[track]\nalgorithm = "sort"\nno_such_key = 1\n')
+    for path, problem in ((binary, "not UTF-8"), (stage_key, "no_such_key")):
+        out = tmp_path / "o"
+        assert main(["run", str(sortie / "sortie.mp4"), "--out", str(out), "--pipeline", str(path)]) == 2
+        line = _one_error_line(capsys)
+        assert str(path) in line and problem in line, line
+        assert not out.exists()
+
+
+def test_sigterm_leaves_no_partial_output(sortie: Path, tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "o"
+    cmd = [sys.executable, "-m", "analyzer.cli", "-q", "run", str(sortie / "sortie.mp4"), "--out", str(out)]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60.0
+    while not any(p.name.startswith(".o.partial-") for p in tmp_path.iterdir()):
+        assert proc.poll() is None and time.monotonic() < deadline, "the run ended before it began writing"
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert err.strip().splitlines() == ["ERROR: stopped by SIGTERM"]
+    assert list(tmp_path.iterdir()) == []  # neither the output nor its temporary directory
+
+
 def test_listing_commands(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["cameras"]) == 0
     assert "dji-m30t" in capsys.readouterr().out

@@ -2,12 +2,15 @@
 
 ``OutputDir`` writes into a hidden sibling directory (same filesystem, so the final ``rename`` is atomic) and
 moves it into place only when the ``with`` block succeeds. Replacing an existing directory (``force``) is
-allowed only for a directory that is an analyzer output (it holds ``run.json``): the tool never deletes a
-folder it did not write.
+allowed only for an analyzer output that holds nothing else: its ``run.json`` names this tool, and every file in
+it is one that run.json lists as an output (or ``metrics.json``, which ``evaluate`` adds). A folder holding
+anything the tool did not write — the user's notes, an edited clip, another program's files — is refused, never
+deleted.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import shutil
@@ -20,11 +23,32 @@ from analyzer.errors import OutputError
 logger = logging.getLogger(__name__)
 
 RUN_MARKER = "run.json"  # the file that marks a directory as an analyzer output
+TOOL_NAME = "mission-analyzer"  # run.json "tool"
+ADDED_LATER = frozenset({"metrics.json"})  # written into a run directory by `evaluate`
+MAX_LISTED_FOREIGN = 3
 
 
 def is_output_dir(path: Path) -> bool:
     """True when ``path`` is a directory this tool wrote (it holds ``run.json``)."""
     return path.is_dir() and (path / RUN_MARKER).is_file()
+
+
+def foreign_files(path: Path) -> list[str] | None:
+    """The files under the output directory ``path`` that its run.json does not list as the tool's outputs
+    (relative paths, sorted; empty = all ours), or None when run.json is not this tool's."""
+    try:
+        doc = json.loads((path / RUN_MARKER).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None
+    if not isinstance(doc, dict) or doc.get("tool") != TOOL_NAME or not isinstance(doc.get("outputs"), list):
+        return None
+    ours = {str(p) for p in doc["outputs"] if isinstance(p, str)} | {RUN_MARKER} | ADDED_LATER
+    found = []
+    for root, dirs, files in os.walk(path, followlinks=False):
+        rel_root = Path(root).relative_to(path)
+        found.extend(str(rel_root / name) for name in files)
+        found.extend(str(rel_root / name) + "/" for name in dirs if (Path(root) / name).is_symlink())
+    return sorted(name.removeprefix("./") for name in found if name.removeprefix("./") not in ours)
 
 
 def _is_empty_dir(path: Path) -> bool:
@@ -48,6 +72,8 @@ class OutputDir:
     def _check_replaceable(self) -> None:
         if not self.final.exists() and not self.final.is_symlink():
             return
+        if os.path.ismount(self.final):  # the run's directory is renamed into place, which a mount point cannot be
+            raise OutputError(self.final, "is a mount point; give a folder inside it as --out")
         if _is_empty_dir(self.final):
             return  # nothing to lose (e.g. a folder the user made for the output)
         if not self.force:
@@ -58,6 +84,18 @@ class OutputDir:
             raise OutputError(
                 self.final,
                 f"exists and is not an analyzer output directory (no {RUN_MARKER}); refusing to replace it",
+            )
+        foreign = foreign_files(self.final)
+        if foreign is None:
+            raise OutputError(
+                self.final, f"its {RUN_MARKER} is not one {TOOL_NAME} wrote; refusing to replace the directory"
+            )
+        if foreign:
+            shown = ", ".join(foreign[:MAX_LISTED_FOREIGN]) + (", ..." if len(foreign) > MAX_LISTED_FOREIGN else "")
+            raise OutputError(
+                self.final,
+                f"holds {len(foreign)} file(s) the analyzer did not write ({shown}); move them out or choose "
+                "another --out, --force replaces only the analyzer's own outputs",
             )
 
     def __enter__(self) -> Path:
@@ -89,7 +127,10 @@ class OutputDir:
         self._check_replaceable()  # again: the directory may have appeared while we were writing
         old: Path | None = None
         if _is_empty_dir(self.final):
-            self.final.rmdir()
+            try:
+                self.final.rmdir()
+            except OSError as exc:
+                raise OutputError(self.final, f"cannot replace this empty folder: {exc.strerror or exc}") from exc
         if self.final.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{self.final.name}.old-", dir=self.final.parent))
             old.rmdir()  # only the unique name is needed; rename needs the target to be absent

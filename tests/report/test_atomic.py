@@ -1,11 +1,23 @@
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
 
 from analyzer.errors import OutputError
-from analyzer.report.atomic import OutputDir, atomic_write_bytes, atomic_write_text
+from analyzer.report.atomic import OutputDir, atomic_write_bytes, atomic_write_text, foreign_files
+
+
+def _old_output(final: Path, outputs: list[str]) -> str:
+    """An earlier run's directory: its run.json names the tool and lists ``outputs`` (each file is made)."""
+    final.mkdir()
+    for rel in outputs:
+        (final / rel).parent.mkdir(parents=True, exist_ok=True)
+        (final / rel).write_text("old " + rel)
+    text = json.dumps({"tool": "mission-analyzer", "outputs": sorted([*outputs, "run.json"])})
+    (final / "run.json").write_text(text)
+    return text
 
 
 def _siblings(path: Path) -> list[str]:
@@ -35,14 +47,37 @@ def test_refuses_existing_without_force(tmp_path: Path) -> None:
 
 def test_force_replaces_an_output_dir(tmp_path: Path) -> None:
     final = tmp_path / "out"
-    final.mkdir()
-    (final / "run.json").write_text('{"old": 1}')
-    (final / "stale.txt").write_text("old")
+    _old_output(final, ["stale.txt", "clips/rank-01.mp4"])
+    (final / "metrics.json").write_text("{}")  # what `evaluate` adds to a run directory
+    assert foreign_files(final) == []
     with OutputDir(final, force=True) as tmp:
         (tmp / "run.json").write_text('{"new": 1}')
     assert (final / "run.json").read_text() == '{"new": 1}'
     assert not (final / "stale.txt").exists()
     assert _siblings(final) == ["out"]
+
+
+def test_force_never_deletes_files_the_tool_did_not_write(tmp_path: Path) -> None:
+    final = tmp_path / "out"
+    before = _old_output(final, ["candidates.csv", "clips/rank-01.mp4"])
+    (final / "my_notes.txt").write_text("the user's")
+    (final / "clips" / "my_edit.mp4").write_text("the user's")
+    with pytest.raises(OutputError, match=r"holds 2 file\(s\) the analyzer did not write \(clips/my_edit.mp4, "
+                       r"my_notes.txt\)"), OutputDir(final, force=True):  # fmt: skip
+        pass
+    assert (final / "my_notes.txt").read_text() == "the user's"
+    assert (final / "run.json").read_text() == before
+    assert _siblings(final) == ["out"]
+
+
+def test_force_refuses_a_run_json_the_tool_did_not_write(tmp_path: Path) -> None:
+    final = tmp_path / "project"
+    final.mkdir()
+    (final / "run.json").write_text('{"my": "config"}')
+    (final / "thesis.tex").write_text("keep me")
+    with pytest.raises(OutputError, match="run.json is not one mission-analyzer wrote"), OutputDir(final, force=True):
+        pass
+    assert (final / "thesis.tex").read_text() == "keep me"
 
 
 def test_force_refuses_a_dir_that_is_not_an_output(tmp_path: Path) -> None:
@@ -69,12 +104,11 @@ def test_exception_leaves_nothing_behind(tmp_path: Path) -> None:
 
 def test_exception_with_force_keeps_the_old_output(tmp_path: Path) -> None:
     final = tmp_path / "out"
-    final.mkdir()
-    (final / "run.json").write_text("old")
+    old = _old_output(final, [])
     with pytest.raises(KeyboardInterrupt), OutputDir(final, force=True) as tmp:
         (tmp / "run.json").write_text("new")
         raise KeyboardInterrupt
-    assert (final / "run.json").read_text() == "old"
+    assert (final / "run.json").read_text() == old
     assert _siblings(final) == ["out"]
 
 
