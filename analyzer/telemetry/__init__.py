@@ -1,8 +1,10 @@
 """Flight logs -> :class:`~analyzer.records.PoseSeries`.
 
 ``load_flight_log`` picks the parser from the ``[telemetry] format`` key or, with ``format = "auto"``, from
-the file's suffix and first bytes; every parser's series then goes through the same time check (exact
-duplicate samples dropped, decreasing times refused or, with ``repair_time = true``, sorted). Interpolation
+the file's suffix and first bytes; every parser's series then goes through the same value check
+(:func:`analyzer.telemetry.validate.check_values`: coordinates in range, no infinite values, a position and a
+height above take-off) and time check (exact duplicate samples dropped, decreasing times refused or, with
+``repair_time = true``, sorted). Interpolation
 to frame times is :func:`analyzer.telemetry.interpolate.poses_at`.
 """
 
@@ -17,6 +19,7 @@ import numpy as np
 from analyzer.errors import TelemetryError
 from analyzer.records import POSE_FIELDS, PoseSeries
 from analyzer.telemetry.params import TelemetryParams
+from analyzer.telemetry.validate import check_values, sample_where
 
 log = logging.getLogger(__name__)
 
@@ -62,8 +65,8 @@ def load_flight_log(path: Path, params: dict[str, Any] | None = None, key: str =
     """Parse the flight log at ``path`` with the ``[telemetry]`` table ``params`` (validated here).
 
     Times are on the log's own clock (``time_offset_s`` is applied by the interpolation). Raises
-    TelemetryError naming the file (and line) for a missing, unreadable or malformed log, ConfigError for a
-    bad parameter.
+    TelemetryError naming the file (and line) for a missing, unreadable or malformed log, one with values out
+    of range or without position or altitude, ConfigError for a bad parameter.
     """
     path = Path(path)
     cfg = TelemetryParams.from_params(params, key)
@@ -88,20 +91,13 @@ def load_flight_log(path: Path, params: dict[str, Any] | None = None, key: str =
         raise TelemetryError(path, "the log has no samples")
     if cfg.gimbal_frame in ("earth", "body") and cfg.gimbal_frame != series.gimbal_frame:
         series = _with(series, gimbal_frame=cfg.gimbal_frame)
-    return check_time_order(series, repair=cfg.repair_time)
+    return check_time_order(check_values(series), repair=cfg.repair_time)
 
 
 def _with(series: PoseSeries, **changes: Any) -> PoseSeries:
     from dataclasses import replace
 
     return replace(series, **changes)
-
-
-def _where(series: PoseSeries, i: int) -> str:
-    lines = series.meta.get("lines")
-    if lines is not None and len(lines) == len(series):
-        return f"{series.source}:{int(lines[i])}"
-    return series.source
 
 
 def check_time_order(series: PoseSeries, repair: bool = False) -> PoseSeries:
@@ -131,7 +127,7 @@ def check_time_order(series: PoseSeries, repair: bool = False) -> PoseSeries:
     if not repair:
         what = "goes backwards" if steps[bad[0]] < 0 else "repeats with different values"
         raise TelemetryError(
-            _where(series, i),
+            sample_where(series, i)[0],
             f"time {what} at sample {i}: {t[i] / 1e9:.3f} s after {t[i - 1] / 1e9:.3f} s "
             "(set telemetry.repair_time = true to sort the samples)",
         )

@@ -181,7 +181,8 @@ def _find_columns(path: Path, headers: list[str], mapping: dict[str, str]) -> di
     return found
 
 
-def _floats(path: Path, column: list[str], header: str, first_line: int, factor: float) -> np.ndarray:
+def _floats(path: Path, column: list[str], header: str, lines: np.ndarray, factor: float) -> np.ndarray:
+    """The column as float64 in the canonical unit (empty: NaN); ``lines`` are the rows' line numbers."""
     cleaned = np.array([c.strip() or "nan" for c in column])
     try:
         values = cleaned.astype(np.float64)
@@ -191,7 +192,7 @@ def _floats(path: Path, column: list[str], header: str, first_line: int, factor:
                 float(text)
             except ValueError:
                 raise TelemetryError(
-                    f"{path}:{first_line + k}", f"column {header!r}: {text!r} is not a number"
+                    f"{path}:{int(lines[k])}", f"column {header!r}: {str(text)!r} is not a number"
                 ) from None
         raise
     return values * factor if factor != 1.0 else values
@@ -231,7 +232,7 @@ def read_csv_log(path: Path, cfg: TelemetryParams, airdata: bool = False) -> Pos
         return [r[index] for _, r in body]
 
     values = {
-        name: _floats(path, column(i), headers[i].strip(), int(lines[0]), factor)
+        name: _floats(path, column(i), headers[i].strip(), lines, factor)
         for name, (i, factor) in found.items()
         if name not in ("time_s", "timestamp")
     }
@@ -268,7 +269,7 @@ def _recording(path: Path, column: list[str], header: str, lines: np.ndarray) ->
     """A recording flag column: 1/0 or True/False."""
     words = {"true": "1", "false": "0", "yes": "1", "no": "0"}
     cleaned = [words.get(c.strip().lower(), c) for c in column]
-    return _floats(path, cleaned, header, int(lines[0]), 1.0) > 0
+    return _floats(path, cleaned, header, lines, 1.0) > 0
 
 
 def _times(
@@ -278,7 +279,7 @@ def _times(
     time_s = None
     if "time_s" in found:
         i, factor = found["time_s"]
-        time_s = _floats(path, column(i), "time_s", int(lines[0]), factor)
+        time_s = _floats(path, column(i), "time_s", lines, factor)
         bad = np.flatnonzero(~np.isfinite(time_s))
         if len(bad):
             raise TelemetryError(f"{path}:{lines[bad[0]]}", "time is empty or not a number")

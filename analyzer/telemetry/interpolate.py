@@ -8,12 +8,15 @@
 * Two samples further apart than ``max_gap_s`` are never bridged: NaN and GNSS_GAP / ATTITUDE_GAP.
 * Frames before the first or after the last sample (after ``time_offset_s``) hold that sample's values for up
   to ``edge_hold_s`` (SRT cues: the last cue holds until its end); further out they are NaN and OUTSIDE_LOG.
+* No frame with a valid position (GNSS invalid or the log elsewhere in time) is refused (TelemetryError naming
+  the log); frames inside the log without one are counted in a warning.
 * A field the log never has: gimbal angles take ``gimbal_default`` (GIMBAL_ASSUMED); missing aircraft
   roll/pitch with body-frame gimbal angles mean level flight (AIRCRAFT_ATTITUDE_ASSUMED).
 """
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -25,6 +28,8 @@ from analyzer.records import PoseFlag, PoseSeries
 from analyzer.telemetry.params import TelemetryParams
 from analyzer.telemetry.smooth import smooth_poses
 from analyzer.telemetry.timeparse import NS_PER_S
+
+logger = logging.getLogger(__name__)
 
 GIMBAL_LOCK_MARGIN_DEG = 0.5
 
@@ -126,9 +131,17 @@ def _slerp_gimbal(ypr_deg: np.ndarray, b: _Bracket) -> np.ndarray:
 
 
 def poses_at(
-    log: PoseSeries, t_ns: np.ndarray, params: dict[str, Any] | TelemetryParams | None = None
+    log: PoseSeries,
+    t_ns: np.ndarray,
+    params: dict[str, Any] | TelemetryParams | None = None,
+    *,
+    check_gnss: bool = True,
 ) -> PoseSeries:
-    """The pose at each frame time ``t_ns`` (video clock, int64 ns), with PoseFlag flags per frame."""
+    """The pose at each frame time ``t_ns`` (video clock, int64 ns), with PoseFlag flags per frame.
+
+    With ``check_gnss`` (the times are a video's frames) a TelemetryError naming the log is raised when no
+    frame gets a valid position, and frames inside the log without one are counted in a warning.
+    """
     cfg = params if isinstance(params, TelemetryParams) else TelemetryParams.from_params(params)
     t = np.asarray(t_ns, np.int64).reshape(-1)
     offset_ns = round(cfg.time_offset_s * NS_PER_S)
@@ -160,6 +173,8 @@ def poses_at(
     interp(POSITION_FIELDS[2:], PoseFlag.GNSS_GAP)
     interp(AIRCRAFT_FIELDS, PoseFlag.ATTITUDE_GAP)
     interp(GIMBAL_FIELDS, PoseFlag.ATTITUDE_GAP)
+    if check_gnss and m:
+        _check_positions(log, t, out["lat_deg"], out["lon_deg"], outside, offset_ns)
 
     gimbal = np.column_stack([log.gimbal_yaw_deg, log.gimbal_pitch_deg, log.gimbal_roll_deg])
     full = np.isfinite(gimbal).all(axis=1)
@@ -209,6 +224,58 @@ def poses_at(
     return smooth_poses(poses, cfg.smooth_s)
 
 
+def _check_positions(
+    log: PoseSeries, t: np.ndarray, lat: np.ndarray, lon: np.ndarray, outside: np.ndarray, offset_ns: int
+) -> None:
+    """Refuse frames none of which has a position; warn about the frames inside the log without one."""
+    fix = np.isfinite(lat) & np.isfinite(lon)
+    if not fix.any():
+        raise TelemetryError(log.source or "flight log", _no_position_problem(log, t, outside, offset_ns))
+    missing = ~fix & ~outside
+    n = int(missing.sum())
+    if n:
+        step_s = float(np.median(np.diff(t))) / NS_PER_S if len(t) > 1 else 0.0
+        lost = t[missing] / NS_PER_S
+        logger.warning(
+            "%s: %d of %d frames (about %.1f s of video, between %.1f and %.1f s) have no valid GNSS position; "
+            "their detections cannot be placed on the ground",
+            log.source or "flight log",
+            n,
+            len(t),
+            n * step_s,
+            lost[0],
+            lost[-1],
+        )
+
+
+def _no_position_problem(log: PoseSeries, t: np.ndarray, outside: np.ndarray, offset_ns: int) -> str:
+    video = f"video {t[0] / NS_PER_S:.1f}–{t[-1] / NS_PER_S:.1f} s"
+    if offset_ns:
+        video += (
+            f", log time {(t[0] - offset_ns) / NS_PER_S:.1f}–{(t[-1] - offset_ns) / NS_PER_S:.1f} s "
+            f"with time_offset_s {offset_ns / NS_PER_S:g}"
+        )
+    fix = np.isfinite(log.lat_deg) & np.isfinite(log.lon_deg)
+    if outside.all():
+        where = (
+            f"the log's samples are at log time {log.t_ns[0] / NS_PER_S:.1f}–{log.t_ns[-1] / NS_PER_S:.1f} s"
+        )
+    elif fix.any():
+        t_fix = log.t_ns[fix]
+        before, after = t_fix[t_fix < t[0] - offset_ns], t_fix[t_fix > t[-1] - offset_ns]
+        n_inside = len(t_fix) - len(before) - len(after)
+        parts = [f"the last before it at log time {before[-1] / NS_PER_S:.1f} s"] if len(before) else []
+        parts += [f"{n_inside} isolated (further than max_gap_s apart) inside it"] if n_inside else []
+        parts += [f"the first after it at log time {after[0] / NS_PER_S:.1f} s"] if len(after) else []
+        where = "the log's valid fixes: " + ", ".join(parts)
+    else:
+        where = "no sample of the log has a valid fix"
+    return (
+        f"no valid GNSS position during the video ({video}): {where} "
+        "(check telemetry.time_offset_s and that this is the video's log)"
+    )
+
+
 @dataclass(frozen=True)
 class Coverage:
     """How a log covers a video: spans in seconds on the video clock; ``uncovered_s`` lists (start, end)."""
@@ -233,7 +300,8 @@ def coverage_check(
 ) -> Coverage:
     """Compare the log's span (plus ``edge_hold_s``) with the video's; with policy ``error`` (default) an
     incomplete cover raises TelemetryError naming the log and the uncovered span, with ``skip`` it is returned
-    for the report. ``log_start_s``/``log_end_s`` are the first/last sample times on the video clock."""
+    for the report. ``log_start_s``/``log_end_s`` are the first/last sample times on the video clock (the
+    message names them, and the span the hold stretches them to, separately)."""
     cfg = params if isinstance(params, TelemetryParams) else TelemetryParams.from_params(params)
     policy = policy or cfg.coverage
     start, end = log_span_ns(log, round(cfg.time_offset_s * NS_PER_S), round(cfg.edge_hold_s * NS_PER_S))
@@ -243,10 +311,9 @@ def coverage_check(
     if last_t_ns > end:
         uncovered.append((max(end, first_t_ns) / NS_PER_S, last_t_ns / NS_PER_S))
     offset_ns = round(cfg.time_offset_s * NS_PER_S)
-    samples = log_span_ns(log, offset_ns, 0)
     cover = Coverage(
-        samples[0] / NS_PER_S,
-        samples[1] / NS_PER_S,
+        (int(log.t_ns[0]) + offset_ns) / NS_PER_S,
+        (int(log.t_ns[-1]) + offset_ns) / NS_PER_S,
         first_t_ns / NS_PER_S,
         last_t_ns / NS_PER_S,
         tuple(uncovered),
@@ -255,9 +322,17 @@ def coverage_check(
         gaps = ", ".join(f"{a:.1f}–{b:.1f} s" for a, b in uncovered)
         raise TelemetryError(
             log.source or "flight log",
-            f"log covers {cover.log_start_s:.1f}–{cover.log_end_s:.1f} s, video runs "
-            f"{cover.video_start_s:.1f}–{cover.video_end_s:.1f} s (uncovered: {gaps}; "
+            f"log samples span {cover.log_start_s:.1f}–{cover.log_end_s:.1f} s{_hold_note(cover, start, end)}"
+            f", video runs {cover.video_start_s:.1f}–{cover.video_end_s:.1f} s (uncovered: {gaps}; "
             'set telemetry.coverage = "skip" to skip those frames, or telemetry.time_offset_s to align '
             "the clocks)",
         )
     return cover
+
+
+def _hold_note(cover: Coverage, start_ns: int, end_ns: int) -> str:
+    """How far the edge hold (and an SRT's last cue) stretches the samples' span, if at all."""
+    start_s, end_s = start_ns / NS_PER_S, end_ns / NS_PER_S
+    if start_s == cover.log_start_s and end_s == cover.log_end_s:
+        return ""
+    return f" (held to {start_s:.1f}–{end_s:.1f} s)"

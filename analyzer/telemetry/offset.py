@@ -63,7 +63,7 @@ def expected_image_motion(
 
     step_ns = round(step_s * NS_PER_S)
     grid = np.arange(int(log.t_ns[0]), int(log.t_ns[-1]) + 1, step_ns, dtype=np.int64)
-    p = poses_at(log, grid, {"edge_hold_s": 0.0, "max_gap_s": 1e6})
+    p = poses_at(log, grid, {"edge_hold_s": 0.0, "max_gap_s": 1e6}, check_gnss=False)
     lat0, lon0 = np.nanmedian(p.lat_deg), np.nanmedian(p.lon_deg)
     center = np.column_stack(
         [

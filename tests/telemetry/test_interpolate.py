@@ -91,7 +91,7 @@ def test_gnss_dropout_at_start_inside_the_log() -> None:
     assert np.isnan(p.lat_deg[0]) and p.flags[0] & PoseFlag.GNSS_GAP and not p.flags[0] & PoseFlag.OUTSIDE_LOG
     assert p.lat_deg[1] == 1
     no_fix = series([0, 1], lat_deg=[nan, nan], lon_deg=[nan, nan])
-    p = poses_at(no_fix, np.array([0, 5 * S]), {})
+    p = poses_at(no_fix, np.array([0, 5 * S]), {}, check_gnss=False)
     assert p.flags[0] & PoseFlag.GNSS_GAP and p.flags[1] == PoseFlag.OUTSIDE_LOG
 
 
@@ -140,7 +140,7 @@ def test_coverage_check() -> None:
     with pytest.raises(TelemetryError) as err:
         coverage_check(log, 0, 60 * S, {"edge_hold_s": 0.0})
     assert err.value.location == "log.csv"
-    assert "log covers 0.0–41.2 s, video runs 0.0–60.0 s" in err.value.problem
+    assert "log samples span 0.0–41.2 s, video runs 0.0–60.0 s" in err.value.problem
     cover = coverage_check(log, 0, 60 * S, {"edge_hold_s": 0.0, "coverage": "skip"})
     assert cover.uncovered_s == ((41.2, 60.0),) and not cover.complete
     assert coverage_check(log, 0, 41 * S, {}).complete
