@@ -129,3 +129,10 @@ def test_dji_flight_record_export_with_dotted_names(tmp_path: Path) -> None:
     assert s.aircraft_yaw_deg[0] == -170 and s.gimbal_yaw_deg[0] == -169 and s.gimbal_pitch_deg[0] == -90
     assert s.lat_deg[3] == pytest.approx(46.53)
     assert s.meta["video_recording_starts_s"] == [1.0]
+
+
+def test_bad_number_message_has_no_numpy_repr_and_the_right_line(tmp_path: Path) -> None:
+    path = write(tmp_path, "time_s,lat_deg,lon_deg,alt_rel_m\n0,47,8,10\n\n1,47,abc,10\n")
+    with pytest.raises(TelemetryError) as err:
+        load_flight_log(path, {})
+    assert str(err.value) == f"{path}:4: column 'lon_deg': 'abc' is not a number"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -166,3 +167,53 @@ def test_many_frames_in_one_call_is_fast() -> None:
     elapsed = time.perf_counter() - t0
     assert len(p) == n_frames and np.isfinite(p.gimbal_pitch_deg).all()
     assert elapsed < 2.0, f"{elapsed:.2f} s for {n_frames} frames"
+
+
+def test_no_frame_with_a_position_is_refused() -> None:
+    nan = float("nan")
+    log = series(
+        [0, 1, 2, 3, 4, 5, 6, 7],
+        lat_deg=[1, 1, nan, nan, nan, nan, 1, 1],
+        lon_deg=[2, 2, nan, nan, nan, nan, 2, 2],
+        alt_rel_m=[10] * 8,
+    )
+    frames = np.arange(10) * S // 10  # a 0.9 s video at log time 2.5-3.4 s: inside the GNSS outage
+    with pytest.raises(TelemetryError) as err:
+        poses_at(log, frames, {"time_offset_s": -2.5})
+    assert err.value.location == "log.csv"
+    problem = err.value.problem
+    assert problem.startswith("no valid GNSS position during the video (video 0.0–0.9 s, log time 2.5–3.4 s")
+    assert "last before it at log time 1.0 s" in problem and "first after it at log time 6.0 s" in problem
+    with pytest.raises(TelemetryError, match="no valid GNSS position during the video"):
+        poses_at(log, frames + 60 * S, {})  # the video after the log: nothing to place either
+
+
+def test_frames_without_a_position_are_counted_in_a_warning(caplog: pytest.LogCaptureFixture) -> None:
+    nan = float("nan")
+    log = series([0, 1, 4, 5], lat_deg=[1, 1, nan, 1], lon_deg=[2, 2, nan, 2], alt_rel_m=[10] * 4)
+    frames = np.arange(51) * S // 10  # 0-5 s at 10 Hz; the fixes at 1 s and 5 s are 4 s apart
+    with caplog.at_level("WARNING", logger="analyzer.telemetry.interpolate"):
+        p = poses_at(log, frames, {"max_gap_s": 2.0})
+    n = int(np.sum(np.isnan(p.lat_deg)))
+    assert n == 40  # 1.0-4.9 s (a frame at the fix before a long gap is not bridged either)
+    assert f"log.csv: {n} of 51 frames (about 4.0 s of video, between 1.0 and 4.9 s)" in caplog.text
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="analyzer.telemetry.interpolate"):
+        poses_at(log, frames[:10], {"max_gap_s": 2.0})
+    assert "GNSS" not in caplog.text
+
+
+def test_coverage_message_states_the_sample_times_not_the_hold(tmp_path: Path) -> None:
+    from analyzer.telemetry.srt import parse_srt
+
+    path = tmp_path / "short.srt"  # last cue starts at 0.5 s and holds to 1.0 s
+    path.write_text(
+        "1\n00:00:00,000 --> 00:00:00,500\n[latitude: 47.0] [longitude: 8.0] [rel_alt: 50.0]\n\n"
+        "2\n00:00:00,500 --> 00:00:01,000\n[latitude: 47.0] [longitude: 8.0] [rel_alt: 50.0]\n"
+    )
+    log = parse_srt(path)
+    with pytest.raises(TelemetryError) as err:
+        coverage_check(log, 0, 10 * S, {"edge_hold_s": 0.0})
+    assert "log samples span 0.0–0.5 s (held to 0.0–1.0 s), video runs 0.0–10.0 s" in err.value.problem
+    cover = coverage_check(log, 0, 10 * S, {"edge_hold_s": 0.0, "coverage": "skip"})
+    assert (cover.log_start_s, cover.log_end_s) == (0.0, 0.5) and cover.uncovered_s == ((1.0, 10.0),)
