@@ -133,7 +133,7 @@ def analyze_video(
     from analyzer.preprocess import build_preprocessor
     from analyzer.sources import open_source
     from analyzer.telemetry import load_flight_log
-    from analyzer.telemetry.interpolate import poses_at
+    from analyzer.telemetry.interpolate import coverage_check, poses_at
     from analyzer.track import build_tracker
     from analyzer.track.feed import detector_params, reported
 
@@ -158,6 +158,8 @@ def analyze_video(
             log_name = str(sortie.video)
         else:
             raise TelemetryError(sortie.video, "no flight log given and the source carries no poses")
+        if coverage_policy != "skip":  # its message names the log's own sample times and the hold separately
+            coverage_check(flight_log, int(frame_times[0]), int(frame_times[-1]), telemetry_cfg, "error")
         poses = poses_at(flight_log, frame_times, telemetry_cfg)
         covered = check_coverage(poses, frame_times, coverage_policy, log_name)
         if local is None:
