@@ -154,7 +154,9 @@ def analyze_video(
             flight_log = load_flight_log(sortie.log, telemetry_cfg)
             log_name = str(sortie.log)
         elif getattr(source, "embedded_poses", None) is not None:
-            flight_log = source.embedded_poses
+            from analyzer.telemetry.validate import check_values
+
+            flight_log = check_values(source.embedded_poses)  # the checks load_flight_log applies to a log file
             log_name = str(sortie.video)
         else:
             raise TelemetryError(sortie.video, "no flight log given and the source carries no poses")
