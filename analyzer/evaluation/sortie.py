@@ -187,6 +187,32 @@ def candidate_metrics(
     return per_person, cands, geo
 
 
+def listed_in_others(
+    per_person: list[dict[str, Any]],
+    others: pd.DataFrame,
+    persons: pd.DataFrame,
+    match_radius_m: float,
+    person_tracks: pd.DataFrame | None = None,
+) -> None:
+    """For each person no candidate found, the label of the nearest ``others.csv`` row within the match radius
+    ("faint", "animal"): the run saw them but demoted the track. Sets ``listed_as`` on every entry (None if not)."""
+    from analyzer.geo.local import geodesic_distance_m
+
+    tracks = {} if person_tracks is None else {int(k): g for k, g in person_tracks.groupby("person_id")}
+    located = others[np.isfinite(others["lat_deg"]) & np.isfinite(others["lon_deg"])] if len(others) else others
+    for entry, p in zip(per_person, persons.itertuples(), strict=True):
+        entry["listed_as"] = None
+        if entry["found"] or not len(located):
+            continue
+        best = (match_radius_m, None)
+        for o in located.itertuples():
+            lat, lon = truth_position(p, tracks.get(int(p.person_id)), o.t_start_s, o.t_end_s)
+            d = geodesic_distance_m(o.lat_deg, o.lon_deg, lat, lon)
+            if d <= best[0]:
+                best = (d, str(o.label))
+        entry["listed_as"] = best[1]
+
+
 def _mot_boxes(rows: pd.DataFrame, id_column: str) -> pd.DataFrame:
     """xyxy rows -> the MOT columns frame, id, x, y, w, h."""
     return pd.DataFrame(
@@ -340,6 +366,9 @@ def evaluate_run(
     track_path = truth_dir / "persons_track.csv"
     person_tracks = pd.read_csv(track_path) if track_path.is_file() else None
     per_person, cands, geo = candidate_metrics(candidates, persons, radius, duration_s / 60.0, person_tracks)
+    others_path = run_dir / "others.csv"
+    others = pd.read_csv(others_path) if others_path.is_file() else pd.DataFrame()
+    listed_in_others(per_person, others, persons, radius, person_tracks)
     metrics = {
         "run_dir": str(run_dir),
         "truth_dir": str(truth_dir),
@@ -349,6 +378,7 @@ def evaluate_run(
         "tracked_detection": tracked,
         "persons_total": len(per_person),
         "persons_found": sum(p["found"] for p in per_person),
+        "persons_in_others": sum(p["listed_as"] is not None for p in per_person),
         "persons": per_person,
         "geolocation": geo,
         "candidates": cands,
@@ -375,6 +405,11 @@ def format_metrics(m: dict[str, Any]) -> str:
     ] + [
         f"persons found: {m['persons_found']}/{m['persons_total']}   geolocation error median {g['median_error_m']} m,"
         f" p90 {g['p90_error_m']} m, max {g['max_error_m']} m",
+        *(
+            [f"missed persons listed in others.* (demoted tracks): {m['persons_in_others']}"]
+            if m.get("persons_in_others")
+            else []
+        ),
         f"candidates: {c['total']} ({c['true']} true, {c['duplicate']} duplicate, {c['false']} false;"
         f" {c['false_per_flight_minute']} false per flight minute)",
     ]
@@ -405,11 +440,11 @@ def format_metrics(m: dict[str, Any]) -> str:
             "tracking, person ids as identity (after re-identification): "
             + "  ".join(f"{k} {t[k]}" for k in ("hota", "idf1", "mota", "idsw", "frag", "num_pred_ids") if k in t)
         )
-    lines.append("person  posture    found  rank  error_m")
+    lines.append("person  posture    found  rank  error_m  listed in others as")
     for p in m["persons"]:
         lines.append(
             f"{p['person_id']:>6}  {p['posture']:<9}  {'yes' if p['found'] else 'NO':<5}  "
             f"{p['candidate_rank'] if p['candidate_rank'] is not None else '-':>4}  "
-            f"{p['error_m'] if p['error_m'] is not None else '-'}"
+            f"{p['error_m'] if p['error_m'] is not None else '-':<7}  {p.get('listed_as') or '-'}"
         )
     return "\n".join(lines)
