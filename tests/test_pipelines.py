@@ -36,4 +36,4 @@ def test_rules_example_parses():
     path = Path(__file__).resolve().parent.parent / "examples" / "rules.toml"
     cfg = load_pipeline(path)
     assert cfg.table("reid")["enabled"] is True
-    assert [r.kind for r in parse_rules(cfg.rules, "rules")] == ["stationary", "moving", "group"]
+    assert [r.kind for r in parse_rules(cfg.rules, "rules")] == ["lying_still", "stationary", "moving", "group"]
