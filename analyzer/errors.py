@@ -21,11 +21,9 @@ class UsageError(AnalyzerError):
     exit_code = 2
 
 
-class InputError(AnalyzerError):
-    """An input file is missing, unreadable or malformed.
-
-    ``location`` is the file (and optionally ``:line``/``topic``/``offset``) the problem is in.
-    """
+class LocatedError(AnalyzerError):
+    """An error about one place: ``location`` (a file, optionally with ``:line``/``topic``/``offset``) and what is
+    wrong there; the message is ``"<location>: <problem>"``."""
 
     def __init__(self, location: str | Path, problem: str) -> None:
         self.location = str(location)
@@ -34,6 +32,10 @@ class InputError(AnalyzerError):
 
     def __reduce__(self) -> tuple[type, tuple[str, str]]:  # pickled back from a worker process (--workers)
         return type(self), (self.location, self.problem)
+
+
+class InputError(LocatedError):
+    """An input file is missing, unreadable or malformed."""
 
 
 class VideoError(InputError):
@@ -61,16 +63,8 @@ class ConfigError(AnalyzerError):
         return type(self), (self.key, self.reason, self.source)
 
 
-class OutputError(AnalyzerError):
+class OutputError(LocatedError):
     """An output cannot be written (exists without --force, disk error, ...)."""
-
-    def __init__(self, location: str | Path, problem: str) -> None:
-        self.location = str(location)
-        self.problem = problem
-        super().__init__(f"{self.location}: {problem}")
-
-    def __reduce__(self) -> tuple[type, tuple[str, str]]:  # pickled back from a worker process (--workers)
-        return type(self), (self.location, self.problem)
 
 
 class ModelError(AnalyzerError):
