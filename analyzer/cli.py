@@ -230,6 +230,11 @@ def cmd_evaluate_detector(args: argparse.Namespace) -> int:
     report = evaluate_detector(detector, args.images, args.annotations, limit=args.limit)
     report["pipeline"] = cfg.name
     print(format_detector_table(report))
+    if args.pipeline is None:
+        print(
+            "note: the default pipeline's hot spots are tuned for wilderness SAR video (README, Measured); on urban "
+            "or road scenes like HIT-UAV try --pipeline sar-learned"
+        )
     if args.out is not None:
         from analyzer.report.atomic import atomic_write_text
 
