@@ -75,20 +75,10 @@ def mission_origin(poses: PoseSeries) -> tuple[float, float]:
     return float(poses.lat_deg[i]), float(poses.lon_deg[i])
 
 
-def check_coverage(poses: PoseSeries, frame_times_ns: np.ndarray, policy: str, log_name: str) -> np.ndarray:
-    """Frames the log covers; a log that does not cover the video is an error unless the policy is ``skip``."""
-    outside = (poses.flags & int(PoseFlag.OUTSIDE_LOG)) != 0
-    if outside.any() and policy != "skip":
-        covered_t = frame_times_ns[~outside]
-        span = (
-            f"{covered_t.min() / 1e9:.1f}–{covered_t.max() / 1e9:.1f} s" if len(covered_t) else "none of it"
-        )
-        raise TelemetryError(
-            log_name,
-            f"does not cover the video: log covers {span} of 0.0–{frame_times_ns[-1] / 1e9:.1f} s "
-            '(set telemetry.coverage = "skip" to analyse only the covered frames)',
-        )
-    return ~outside
+def covered_frames(poses: PoseSeries) -> np.ndarray:
+    """Frames the log covers. A log that does not cover the video was refused before interpolation
+    (``coverage_check``) unless ``telemetry.coverage = "skip"``, which analyses only these."""
+    return (poses.flags & int(PoseFlag.OUTSIDE_LOG)) == 0
 
 
 def camera_views(
@@ -163,7 +153,7 @@ def analyze_video(
         if coverage_policy != "skip":  # its message names the log's own sample times and the hold separately
             coverage_check(flight_log, int(frame_times[0]), int(frame_times[-1]), telemetry_cfg, "error")
         poses = poses_at(flight_log, frame_times, telemetry_cfg)
-        covered = check_coverage(poses, frame_times, coverage_policy, log_name)
+        covered = covered_frames(poses)
         if local is None:
             local = LocalFrame(*mission_origin(flight_log))
         camera_enu = local.to_enu(poses.lat_deg, poses.lon_deg, poses.alt_rel_m)

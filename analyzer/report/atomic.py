@@ -45,10 +45,10 @@ def foreign_files(path: Path) -> list[str] | None:
     ours = {str(p) for p in doc["outputs"] if isinstance(p, str)} | {RUN_MARKER} | ADDED_LATER
     found = []
     for root, dirs, files in os.walk(path, followlinks=False):
-        rel_root = Path(root).relative_to(path)
+        rel_root = Path(root).relative_to(path)  # Path(".") / name is just name
         found.extend(str(rel_root / name) for name in files)
         found.extend(str(rel_root / name) + "/" for name in dirs if (Path(root) / name).is_symlink())
-    return sorted(name.removeprefix("./") for name in found if name.removeprefix("./") not in ours)
+    return sorted(name for name in found if name not in ours)
 
 
 def _is_empty_dir(path: Path) -> bool:
