@@ -78,6 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.getLogger("analyzer").setLevel(logging.ERROR)
     if args.seed_base < 3000 and args.seed_base + args.sorties > 1000:
         raise SystemExit("--seed-base overlaps the generalization benchmark's seeds (1000+ fit, 2000+ test)")
+    from analyzer.errors import ConfigError
     from analyzer.simulate import simulate_mission
     from analyzer.simulate.randomize import domain_randomized
 
@@ -91,7 +92,11 @@ def main(argv: list[str] | None = None) -> int:
         params = domain_randomized(seed).replace(duration_s=args.duration)
         mission = work / f"s{seed}"
         if not (mission / "mission.json").is_file():
-            simulate_mission(mission, params, force=True)
+            try:
+                simulate_mission(mission, params, force=True)
+            except ConfigError as err:  # a randomised scene that cannot hold its persons: skip the seed
+                log.warning("sortie %d (seed %d) skipped: %s", k, seed, err)
+                continue
         before = len(images)
         export_sortie(mission, f"s{seed}", args.out, args.every_s, args.min_visibility, images, annotations)
         log.info("sortie %d (seed %d, %.0f m, hfov %.0f): %d frames", k, seed, params.altitude_m, params.hfov_deg,

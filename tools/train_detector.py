@@ -393,6 +393,52 @@ def export_onnx(net: ThermalCenterNet, path: Path, meta: dict[str, str], input_h
     onnx.save(model, str(path))
 
 
+def load_onnx_weights(net: ThermalCenterNet, path: Path) -> None:
+    """Warm start from a shipped ONNX model of this architecture (its BatchNorms are folded into the convs).
+
+    Each conv of ``net`` (in forward order, as the exporter traced them) takes the folded weight; a conv followed
+    by a BatchNorm gets the folded bias as the BN's shift and an identity BN (scale 1, mean 0, var 1 - eps), so
+    the network in eval mode computes what the ONNX graph computes.
+    """
+    import onnx
+    from onnx import numpy_helper
+
+    model = onnx.load(str(path))
+    inits = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
+    onnx_convs = [node.input[1:] for node in model.graph.node if node.op_type == "Conv"]
+    order: list[nn.Conv2d] = []
+    hooks = [m.register_forward_hook(lambda mod, *_: order.append(mod))
+             for m in net.modules() if isinstance(m, nn.Conv2d)]
+    with torch.no_grad():
+        net.eval()(torch.zeros(1, 1, 64, 64))
+    for h in hooks:
+        h.remove()
+    if len(order) != len(onnx_convs):
+        raise SystemExit(f"{path}: {len(onnx_convs)} convolutions, the network has {len(order)}")
+    following_bn = {}
+    for module in net.modules():
+        children = list(module.children())
+        for a, b in zip(children, children[1:]):
+            if isinstance(a, nn.Conv2d) and isinstance(b, nn.BatchNorm2d):
+                following_bn[id(a)] = b
+    with torch.no_grad():
+        for conv, names in zip(order, onnx_convs):
+            weight = torch.from_numpy(inits[names[0]].copy())
+            bias = torch.from_numpy(inits[names[1]].copy()) if len(names) > 1 else torch.zeros(weight.shape[0])
+            if weight.shape != conv.weight.shape:
+                raise SystemExit(f"{path}: conv weight {tuple(weight.shape)} vs {tuple(conv.weight.shape)}")
+            conv.weight.copy_(weight)
+            bn = following_bn.get(id(conv))
+            if bn is None:
+                conv.bias.copy_(bias)
+            else:
+                bn.weight.fill_(1.0)
+                bn.bias.copy_(bias)
+                bn.running_mean.zero_()
+                bn.running_var.fill_(1.0 - bn.eps)
+    net.train()
+
+
 def seed_everything(seed: int) -> np.random.Generator:
     random.seed(seed)
     np.random.seed(seed)
@@ -417,7 +463,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--time-budget-min", type=float, default=75.0)
     ap.add_argument("--init-from", type=Path, default=None,
-                    help="start from this checkpoint's weights (a continuation phase with its own schedule)")
+                    help="start from this checkpoint's weights, or a shipped .onnx of this architecture "
+                    "(a continuation phase with its own schedule)")
     ap.add_argument("--max-steps", type=int, default=0, help="stop after this many steps (smoke runs)")
     ap.add_argument("--extra", action="append", default=[], metavar="ROOT:SPLIT",
                     help="more training images in the HIT-UAV layout (e.g. tools/export_sim_frames.py's ROOT:sim)")
@@ -450,7 +497,10 @@ def main(argv: list[str] | None = None) -> int:
 
     net = ThermalCenterNet(n_classes)
     if args.init_from is not None:
-        net.load_state_dict(torch.load(args.init_from, weights_only=True)["model"])
+        if args.init_from.suffix == ".onnx":
+            load_onnx_weights(net, args.init_from)
+        else:
+            net.load_state_dict(torch.load(args.init_from, weights_only=True)["model"])
         log.info("initialised from %s", args.init_from)
     n_params = sum(p.numel() for p in net.parameters())
     opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=args.weight_decay)

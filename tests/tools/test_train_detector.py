@@ -100,3 +100,16 @@ def test_resume_without_a_checkpoint_is_refused(td, tmp_path):
     with pytest.raises(SystemExit, match="no checkpoint"):
         td.main(["--data", str(_tiny_hituav(tmp_path / "data")), "--out", str(tmp_path / "none"), "--holdout", "1",
                  "--resume"])
+
+
+def test_onnx_warm_start_reproduces_the_shipped_model(td):
+    ort = pytest.importorskip("onnxruntime")
+    pytest.importorskip("onnx")
+    model = Path(__file__).resolve().parents[2] / "analyzer" / "data" / "models" / "hituav-centernet.onnx"
+    net = td.ThermalCenterNet()
+    td.load_onnx_weights(net, model)
+    image = np.random.default_rng(3).integers(0, 255, (1, 1, 64, 96)).astype(np.float32)
+    with torch.no_grad():
+        ours = td.ExportWrapper(net).eval()(torch.from_numpy(image)).numpy()
+    theirs = ort.InferenceSession(str(model), providers=["CPUExecutionProvider"]).run(None, {"image8": image})[0]
+    np.testing.assert_allclose(ours, theirs, atol=1e-4)
