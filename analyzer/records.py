@@ -366,3 +366,7 @@ class Candidate:
     clip: str = ""
     thumbnail: str = ""
     notes: tuple[str, ...] = ()
+    # The place's 95 % ellipse (analyzer.geo.uncertainty.place_covariance); uncertainty_95_m is its semi-major axis.
+    ellipse_major_95_m: float = float("nan")
+    ellipse_minor_95_m: float = float("nan")
+    ellipse_orientation_deg: float = float("nan")  # the major axis' bearing, clockwise from north, 0-180
