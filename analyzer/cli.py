@@ -130,14 +130,23 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--workers", type=_positive_int, default=None, help="missions at once, local processes (1)")
     b.add_argument("--scheduler", default=None, help="a Dask scheduler: tcp://HOST:PORT or a scheduler JSON file")
 
-    lo = sub.add_parser("locate", help="a pixel of a DJI still -> lat, lon, ground height, slant range, GSD (JSON)")
-    lo.add_argument("image", type=Path, help="a DJI still (JPEG / R-JPEG) whose XMP carries the pose")
+    lo = sub.add_parser(
+        "locate", help="a pixel of a DJI still or of a mission's frame -> lat, lon, ground, slant range, GSD (JSON)"
+    )
+    lo.add_argument(
+        "image", type=Path, metavar="TARGET",
+        help="a DJI still (JPEG / R-JPEG with its XMP pose), a run output folder, or a mission as `run` takes it",
+    )
     lo.add_argument("--pixel", type=float, nargs=2, required=True, metavar=("U", "V"), help="pixel column, row")
+    lo.add_argument("--time", type=float, default=None, help="video time in seconds (a run or a mission)")
+    lo.add_argument("--video", default=None, help="which video of a run or mission (its name or file name)")
+    lo.add_argument("--pipeline", default=None, help="a mission's pipeline name or TOML path (as `run` takes it)")
+    lo.add_argument("--time-offset", type=_time_offset, default=None, help="a mission's log time offset (s)")
     lo.add_argument("--camera", default=None, help="camera preset name (see `cameras`) or hfov=DEG")
     lo.add_argument("--calibration", type=Path, default=None, help="an OpenCV calibration JSON (see `run`)")
     lo.add_argument(
         "--ground-msl", type=float, default=None,
-        help="ground height above sea level (default: the LRF fix's height, else the take-off height)",
+        help="a still's ground height above sea level (default: the LRF fix's height, else the take-off height)",
     )
 
     sub.add_parser("cameras", help="list the camera presets")
@@ -322,14 +331,23 @@ def cmd_batch(args: argparse.Namespace) -> int:
 def cmd_locate(args: argparse.Namespace) -> int:
     from analyzer.cameras import CALIBRATION_PREFIX
     from analyzer.config import CameraParams
-    from analyzer.locate import locate_still
+    from analyzer.locate import locate_in_mission, locate_still, mission_target
+    from analyzer.sources.stills import JPEG_SUFFIXES
 
-    if not args.image.is_file():
-        raise UsageError(f"locate: {args.image}: not a still image (locating a pixel of a run is not implemented)")
     if args.calibration is not None and args.camera is not None:
         raise UsageError("give --camera or --calibration, not both")
     spec = f"{CALIBRATION_PREFIX}{args.calibration}" if args.calibration is not None else args.camera
-    out = locate_still(args.image, tuple(args.pixel), spec or CameraParams().preset, args.ground_msl)
+    if args.image.is_file() and args.image.suffix.lower() in JPEG_SUFFIXES:
+        if args.time is not None or args.video is not None:
+            raise UsageError(f"locate: {args.image}: a still has no --time or --video")
+        out = locate_still(args.image, tuple(args.pixel), spec or CameraParams().preset, args.ground_msl)
+    else:
+        if not args.image.exists():
+            raise UsageError(f"locate: {args.image}: no such still, run folder or mission")
+        if args.time is None:
+            raise UsageError(f"locate: {args.image}: a run or mission needs --time SECONDS")
+        target = mission_target(args.image, args.pipeline, spec, args.time_offset)
+        out = locate_in_mission(target, args.time, tuple(args.pixel), args.video)
     print(json.dumps(out, indent=1))
     return 0
 
