@@ -302,24 +302,30 @@ def run_frames(
     frame_hook: Callable[[FrameContext, Any], None] | None = None,
     progress: bool = False,
 ) -> tuple[int, int]:
-    """The frame loop; returns (frames analysed, frames skipped for want of a pose)."""
-    frames = _timed(source, clock, "decode")
+    """The frame loop; returns (frames analysed, frames skipped for want of a pose). Frames left out by the
+    stride or for want of a pose are not converted at all (``source.frames``); nothing downstream reads them."""
+    n_views, covered, stride = len(prep.views), prep.covered, stages.frame_stride
+    uncovered = 0
+
+    def keep(i: int) -> bool:
+        nonlocal uncovered
+        if i >= n_views or not covered[i]:
+            uncovered += 1
+            return False
+        return i % stride == 0
+
+    frames = _timed(source.frames(keep), clock, "decode")
     if progress:
         from tqdm import tqdm
 
-        frames = tqdm(frames, total=len(prep.frame_times_ns), unit="frame", desc=prep.name, leave=False)
-    n_done = skipped = 0
+        total = int(np.count_nonzero(covered[::stride]))
+        frames = tqdm(frames, total=total, unit="frame", desc=prep.name, leave=False)
+    n_done = 0
     for frame in frames:
-        i = frame.index
-        if i >= len(prep.views) or not prep.covered[i]:
-            skipped += 1
-            continue
-        if i % stages.frame_stride:
-            continue
         _analyse_frame(frame, prep, stages, writers, local, clock, frame_hook)
         n_done += 1
     clock.frames += n_done
-    return n_done, skipped
+    return n_done, uncovered
 
 
 def video_stats(prep: PreparedVideo, frame_stride: int, n_done: int, skipped: int) -> dict[str, Any]:

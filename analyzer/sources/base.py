@@ -3,13 +3,14 @@ capabilities (``None`` on a source that has none), so callers read ``source.embe
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from types import TracebackType
 from typing import Self
 
 import numpy as np
 
-from analyzer.records import Intrinsics, PoseSeries
+from analyzer.records import Frame, Intrinsics, PoseSeries
 
 
 class SourceBase:
@@ -40,3 +41,12 @@ class SourceBase:
     def frame_times_ns(self) -> np.ndarray:
         assert self._times is not None
         return self._times
+
+    def __iter__(self) -> Iterator[Frame]:
+        """Every frame in order: each source defines its own."""
+        raise NotImplementedError(f"{type(self).__name__} defines no frames")
+
+    def frames(self, keep: Callable[[int], bool]) -> Iterator[Frame]:
+        """The frames whose index ``keep`` accepts (asked once per frame, in order). A source that can pass
+        over a frame more cheaply than reading it (video: grab without conversion) overrides this."""
+        return (frame for frame in self if keep(frame.index))

@@ -14,7 +14,7 @@ BGR and converted to 8-bit gray with ``cv2.cvtColor`` (for a gray stream this re
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +52,10 @@ def _capture(path: Path, raw: bool) -> Any:
         cap.release()
         raise VideoError(path, "cannot be opened as video")
     return cap
+
+
+def _every_frame(index: int) -> bool:
+    return True
 
 
 def high_bit_depth_gray(pixel_format: int) -> bool:
@@ -187,33 +191,39 @@ class VideoSource(SourceBase):
     def __iter__(self) -> Iterator[Frame]:
         """Decoded frames with the index and time of :meth:`frame_times_ns`. A frame the decoder drops is
         missing from the iteration (the others keep their index), found by its container time."""
+        return self.frames(_every_frame)
+
+    def frames(self, keep: Callable[[int], bool]) -> Iterator[Frame]:
+        """The frames whose index ``keep`` accepts (asked once per frame, in order, for every frame the
+        decoder delivers): the others are only grabbed (decoded, not converted to BGR and gray)."""
         import cv2
 
         times = self.frame_times_ns()
         self.close()
         self._cap = cap = _capture(self.path, raw=self._raw16)
-        read, get, pos_msec = cap.read, cap.get, cv2.CAP_PROP_POS_MSEC
+        grab, retrieve, get, pos_msec = cap.grab, cap.retrieve, cap.get, cv2.CAP_PROP_POS_MSEC
         n = len(times)
         to_gray = cv2.cvtColor
         bgr2gray = cv2.COLOR_BGR2GRAY
         check_time = self._container_times
         index = decoded = 0
         try:
-            while True:
-                ok, image = read()
-                if not ok:
-                    break
+            while grab():
                 if check_time:
                     t_ns = round(get(pos_msec) * NS_PER_MS)
                     if index >= n or abs(int(times[index]) - t_ns) > TIME_MATCH_NS:
                         index = self._index_of(t_ns, index)
                 elif index >= n:
                     raise VideoError(self.path, f"decoded more frames than the {n} counted")
-                if image.ndim == 3:
-                    image = to_gray(image, bgr2gray)
-                yield Frame(index, int(times[index]), image)
-                index += 1
                 decoded += 1
+                if keep(index):
+                    ok, image = retrieve()
+                    if not ok:  # as read() = grab() + retrieve() ends the stream
+                        break
+                    if image.ndim == 3:
+                        image = to_gray(image, bgr2gray)
+                    yield Frame(index, int(times[index]), image)
+                index += 1
         finally:
             self.close()
         if decoded < n:

@@ -178,3 +178,37 @@ def test_irregular_frame_times_from_the_container(
     assert np.abs(times / 1e6 - expected).max() <= 1.0  # the muxer's 1 ms rounding
     assert [f.t_ns for f in frames] == list(times) and [f.index for f in frames] == list(range(12))
     assert not any("frames lost" in r.getMessage() for r in caplog.records)
+
+
+@pytest.mark.parametrize("fourcc, suffix, colour", [("MJPG", ".avi", True), ("FFV1", ".mkv", False)])
+def test_frames_skipped_by_keep_are_not_returned_and_the_kept_equal_a_full_pass(
+    tmp_path: Path, fourcc: str, suffix: str, colour: bool
+) -> None:
+    """``frames(keep)``: keep is asked once per frame, in order; the frames it accepts are the full pass's
+    frames (index, time, pixels); the others are only grabbed."""
+    path = write_video(tmp_path / f"k{suffix}", fourcc, 30.0, ramp(10, colour=colour), is_color=colour)
+    asked: list[int] = []
+
+    def every_third(index: int) -> bool:
+        asked.append(index)
+        return index % 3 == 0
+
+    with open_video(path) as video:
+        full = list(video)
+        kept = list(video.frames(every_third))
+    assert asked == list(range(10))
+    assert [f.index for f in kept] == [0, 3, 6, 9]
+    for frame in kept:
+        same = full[frame.index]
+        assert frame.t_ns == same.t_ns
+        np.testing.assert_array_equal(frame.image, same.image)
+
+
+def test_frames_of_an_image_folder_filter_the_full_pass(tmp_path: Path) -> None:
+    folder = tmp_path / "seq"
+    folder.mkdir()
+    for i, image in enumerate(ramp(5, colour=False)):
+        assert cv2.imwrite(str(folder / f"{i}.png"), image)
+    with open_source(folder, {"fps": 10.0}) as source:
+        kept = list(source.frames(lambda i: i in (1, 4)))
+    assert [f.index for f in kept] == [1, 4] and int(kept[1].image[0, -1]) == 40
