@@ -25,7 +25,7 @@ import pandas as pd
 
 from analyzer.geo.geolocate import R95_PER_SIGMA, GeolocationParams, count_viewpoints, fuse_positions
 from analyzer.geo.local import LocalFrame
-from analyzer.geo.uncertainty import ELLIPSE_COLUMNS, track_ellipse
+from analyzer.geo.uncertainty import ELLIPSE_COLUMNS, Ellipse95, covariance_matrices, place_covariance, track_ellipse
 from analyzer.params import Params, param
 from analyzer.records import Candidate
 
@@ -208,6 +208,27 @@ def _merged_spans(starts: np.ndarray, ends: np.ndarray) -> list[tuple[int, int]]
     return [(s, e) for s, e in spans]
 
 
+def place_estimate(members: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
+    """A place's ``(east, north)`` and ``(2, 2)`` covariance from its member tracks' summary rows.
+
+    The position is the mean weighted by the tracks' isotropic precisions (``isotropic_95_m``); the covariance
+    combines the members' ellipses the same way (:func:`analyzer.geo.uncertainty.place_covariance`). A member
+    without an ellipse counts as its isotropic circle, all of it shared."""
+    r95 = members["isotropic_95_m"].to_numpy(np.float64)
+    inv_var = 1.0 / np.maximum(r95 / R95_PER_SIGMA, 1e-3) ** 2
+    xy = members[["east_m", "north_m"]].to_numpy(np.float64)
+    center = (xy * inv_var[:, None]).sum(axis=0) / inv_var.sum()
+    circle = (r95 / R95_PER_SIGMA)[:, None, None] ** 2 * np.eye(2)
+    names = {f"{p}_{c}_m2" for p in ("cov", "cov_shared") for c in ("ee", "en", "nn")}
+    if names <= set(members.columns):
+        cov, shared = covariance_matrices(members, "cov"), covariance_matrices(members, "cov_shared")
+    else:
+        cov = shared = np.full_like(circle, np.nan)
+    missing = ~(np.isfinite(cov).all(axis=(1, 2)) & np.isfinite(shared).all(axis=(1, 2)))
+    cov, shared = np.where(missing[:, None, None], circle, cov), np.where(missing[:, None, None], circle, shared)
+    return center, place_covariance(inv_var, xy, cov, shared)
+
+
 def build_candidates(
     summaries: pd.DataFrame,
     observations: pd.DataFrame,
@@ -239,10 +260,8 @@ def build_candidates(
     drafts: list[dict[str, Any]] = []
     for label in np.unique(labels):
         members = tracks[labels == label]
-        inv_var = 1.0 / np.maximum(members["isotropic_95_m"].to_numpy() / R95_PER_SIGMA, 1e-3) ** 2
-        xy = members[["east_m", "north_m"]].to_numpy()
-        center = (xy * inv_var[:, None]).sum(axis=0) / inv_var.sum()
-        sigma = np.sqrt(1.0 / inv_var.sum() + (np.var(xy, axis=0).mean() if len(xy) > 1 else 0.0))
+        center, cov = place_estimate(members)
+        ellipse = Ellipse95.of(cov)
         keys = set(zip(members["video"], members["track_id"], strict=True))
         member_obs = observations[
             pd.Series(list(zip(observations["video"], observations["track_id"], strict=True)))
@@ -300,7 +319,10 @@ def build_candidates(
                 "lon_deg": float(lon),
                 "east_m": float(center[0]),
                 "north_m": float(center[1]),
-                "uncertainty_95_m": float(R95_PER_SIGMA * sigma),
+                "uncertainty_95_m": ellipse.semi_major_m,
+                "ellipse_major_95_m": ellipse.semi_major_m,
+                "ellipse_minor_95_m": ellipse.semi_minor_m,
+                "ellipse_orientation_deg": ellipse.orientation_deg,
                 "track_ids": tuple(sorted(int(t) for v, t in keys if v == video))
                 + tuple(sorted(int(t) for v, t in keys if v != video)),
                 "n_frames": int(members["n_matched"].sum()),

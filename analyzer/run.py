@@ -212,7 +212,7 @@ def _mission_stages(
     timings["clips"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    _write_reports(sink, candidates, results, events)
+    _write_reports(sink, candidates, results, events, local)
     timings["reports"] = time.perf_counter() - t0
     return MissionResult(candidates, timings, sections)
 
@@ -359,8 +359,10 @@ def _write_media(
     return [replace(c, clip=media[c.rank][0], thumbnail=media[c.rank][1]) if c.rank in media else c for c in candidates]
 
 
-def _write_reports(sink: RunSink, candidates: list[Candidate], results: list[VideoResult], events: list[Any]) -> None:
-    sink.write_candidates(candidates, {r.name: r.flight_path_latlon for r in results})
+def _write_reports(
+    sink: RunSink, candidates: list[Candidate], results: list[VideoResult], events: list[Any], local: LocalFrame
+) -> None:
+    sink.write_candidates(candidates, {r.name: r.flight_path_latlon for r in results}, local)
     features = []
     if events:
         from analyzer.rules import events_to_features

@@ -162,14 +162,19 @@ def ground_shifts(
     return out
 
 
-def track_covariance(
+def covariance_parts(
     shifts: np.ndarray, points_en: np.ndarray, t_ns: np.ndarray, budget: ErrorBudget, independent_look_s: float
-) -> np.ndarray:
-    """The ``(2, 2)`` covariance of a track's fused (median) point from its frames' ``shifts (K, 2, S)``, its
-    per-frame points ``(K, 2)`` and times ``(K,)``."""
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(shared, independent)``: the two ``(2, 2)`` parts of the covariance of a track's fused (median) point,
+    from its frames' ``shifts (K, 2, S)``, per-frame points ``(K, 2)`` and times ``(K,)``.
+
+    ``shared`` is the bias term (errors of the log that a track's frames have in common, and tracks of the same
+    place may share too); ``independent`` is the frames' own scatter over the number of independent looks (it
+    averages out over tracks)."""
+    nan = np.full((2, 2), np.nan)
     ok = np.isfinite(shifts).all(axis=(1, 2)) & np.isfinite(points_en).all(axis=1)
     if not ok.any():
-        return np.full((2, 2), np.nan)
+        return nan, nan
     shifts, pts, t = shifts[ok], points_en[ok], np.asarray(t_ns, np.float64)[ok]
     span_s = float(t.max() - t.min()) / 1e9
     n_eff = np.ones(len(SOURCES))
@@ -178,14 +183,23 @@ def track_covariance(
             n_eff[list(group)] = 1.0 + span_s / (2.0 * tau)  # the mean of an OU process over T >> tau
     # The mean over frames of each frame's J J^T, not J_mean J_mean^T: passes that look from opposite sides
     # would cancel in J_mean, while their errors (minutes apart) do not.
-    cov = np.einsum("kis,kjs->ij", shifts / n_eff, shifts) / len(shifts)
+    shared = np.einsum("kis,kjs->ij", shifts / n_eff, shifts) / len(shifts)
+    independent = np.zeros((2, 2))
     if len(pts) >= 2:
         center = np.median(pts, axis=0)
         sd = MAD_TO_SIGMA * np.median(np.abs(pts - center), axis=0)
         corr = np.corrcoef(pts.T) if np.all(np.std(pts, axis=0) > 0) else np.eye(2)
         looks = max(1, len(np.unique(np.floor((t - t.min()) / max(independent_look_s * 1e9, 1.0)))))
-        cov = cov + (np.outer(sd, sd) * np.nan_to_num(corr)) / looks
-    return cov
+        independent = (np.outer(sd, sd) * np.nan_to_num(corr)) / looks
+    return shared, independent
+
+
+def track_covariance(
+    shifts: np.ndarray, points_en: np.ndarray, t_ns: np.ndarray, budget: ErrorBudget, independent_look_s: float
+) -> np.ndarray:
+    """The ``(2, 2)`` covariance of a track's fused point: the sum of :func:`covariance_parts`."""
+    shared, independent = covariance_parts(shifts, points_en, t_ns, budget, independent_look_s)
+    return shared + independent
 
 
 NADIR_RAY_HORIZONTAL = 0.02  # rays closer to straight down (~1 deg) take the track's median body-point height
@@ -205,7 +219,7 @@ def view_columns(views: list[Any]) -> dict[str, np.ndarray]:
     return {name: cols[:, i] for i, name in enumerate(ROTATION_COLUMNS + INTRINSIC_COLUMNS)}
 
 
-def observation_covariance(
+def observation_covariance_parts(
     cams: np.ndarray,
     view_cols: np.ndarray,
     centers_px: np.ndarray,
@@ -213,8 +227,8 @@ def observation_covariance(
     t_ns: np.ndarray,
     budget: ErrorBudget,
     independent_look_s: float,
-) -> np.ndarray:
-    """The covariance of one track from its frames: cameras ``(K, 3)``, :func:`view_columns` rows ``(K, 13)``,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ``(shared, independent)`` covariance parts (:func:`covariance_parts`) of one track from its frames: cameras ``(K, 3)``, :func:`view_columns` rows ``(K, 13)``,
     box centres ``(K, 2)`` px, located points ``(K, 2)``, times ``(K,)``. The body point's height is where the
     pixel's (pinhole) ray reaches the located point, so flat ground and a DEM are treated alike."""
     rotations = view_cols[:, :9].reshape(-1, 3, 3)
@@ -233,7 +247,13 @@ def observation_covariance(
     if len(t) > 1 and np.all(np.diff(t) > 0):
         velocity = np.gradient(cams, t, axis=0)
     shifts = ground_shifts(cams, targets, rotations, 0.5 * (fx + fy), velocity, budget)
-    return track_covariance(shifts, ground_en, t_ns, budget, independent_look_s)
+    return covariance_parts(shifts, ground_en, t_ns, budget, independent_look_s)
+
+
+def observation_covariance(*args: Any) -> np.ndarray:
+    """The covariance of one track (:func:`observation_covariance_parts`' arguments): shared + independent."""
+    shared, independent = observation_covariance_parts(*args)
+    return shared + independent
 
 
 ELLIPSE_COLUMNS = (
@@ -243,7 +263,37 @@ ELLIPSE_COLUMNS = (
     "cov_ee_m2",
     "cov_en_m2",
     "cov_nn_m2",
+    "cov_shared_ee_m2",  # the part of cov_* a place's tracks may share (covariance_parts' bias term)
+    "cov_shared_en_m2",
+    "cov_shared_nn_m2",
 )
+
+
+def covariance_matrices(table: Any, prefix: str) -> np.ndarray:
+    """``(N, 2, 2)`` covariances from a table's ``<prefix>_ee_m2``, ``_en_m2``, ``_nn_m2`` columns."""
+    ee, en, nn = (np.asarray(table[f"{prefix}_{c}_m2"], np.float64) for c in ("ee", "en", "nn"))
+    return np.stack([np.stack([ee, en], axis=-1), np.stack([en, nn], axis=-1)], axis=-2)
+
+
+def place_covariance(
+    weights: np.ndarray, xy: np.ndarray, cov: np.ndarray, shared: np.ndarray, spread: bool = True
+) -> np.ndarray:
+    """The ``(2, 2)`` covariance of a place: the mean of its member tracks' points ``xy (M, 2)`` with weights
+    ``(M,)``, from their covariances ``cov (M, 2, 2)`` and the ``shared (M, 2, 2)`` part of each.
+
+    With normalised weights ``a``: ``sum a_i shared_i + sum a_i^2 (cov_i - shared_i)``. The independent parts
+    average out as in any weighted mean. The shared parts (the log's bias, common to fragments of one sighting
+    and, for a constant bias, to every pass) are not assumed to average at all: whatever their correlation,
+    ``var(u . sum a_i e_i) <= (sum a_i sd_i(u))^2 <= sum a_i var_i(u)`` in every direction ``u``, so the
+    weighted mean of the shared parts bounds them, and equals them when the members share one bias. With
+    ``spread``, the members' scatter about the place (the population covariance) is added: tracks that disagree
+    by more than their ellipses (a group, a mislocated fragment) widen the place rather than being hidden."""
+    w = np.asarray(weights, np.float64)
+    a = w / w.sum()
+    cov = np.einsum("m,mij->ij", a, shared) + np.einsum("m,mij->ij", a**2, cov - shared)
+    if spread and len(xy) > 1:
+        cov = cov + np.cov(np.asarray(xy, np.float64).T, bias=True)
+    return cov
 
 
 def track_ellipse(
@@ -270,9 +320,10 @@ def track_ellipse(
     ok = np.isfinite(cams).all(axis=1) & np.isfinite(cols).all(axis=1) & np.isfinite(ground_en).all(axis=1)
     if ok.sum() < 1:
         return circle
-    cov = observation_covariance(
+    shared, independent = observation_covariance_parts(
         cams[ok], cols[ok], centers[ok], ground_en[ok], t_ns[ok], ErrorBudget.from_params(geo), geo.independent_look_s
     )
+    cov = shared + independent
     e = Ellipse95.of(cov)
     if not np.isfinite(e.semi_major_m):
         return circle
@@ -284,4 +335,7 @@ def track_ellipse(
         "cov_ee_m2": float(cov[0, 0]),
         "cov_en_m2": float(cov[0, 1]),
         "cov_nn_m2": float(cov[1, 1]),
+        "cov_shared_ee_m2": float(shared[0, 0]),
+        "cov_shared_en_m2": float(shared[0, 1]),
+        "cov_shared_nn_m2": float(shared[1, 1]),
     }

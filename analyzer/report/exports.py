@@ -80,13 +80,24 @@ def _span(c: Candidate) -> str:
     return f"{c.t_start_ns / 1e9:.1f}–{c.t_end_ns / 1e9:.1f} s"
 
 
+def _uncertainty(c: Candidate) -> str:
+    """``95 % within 2.1 m`` and, where the candidate has its ellipse, ``(ellipse 2.1 x 0.9 m, major axis 35 deg)``."""
+    text = f"95 % within {c.uncertainty_95_m:.1f} m"
+    if math.isfinite(c.ellipse_minor_95_m) and math.isfinite(c.ellipse_orientation_deg):
+        text += (
+            f" (ellipse {c.ellipse_major_95_m:.1f} x {c.ellipse_minor_95_m:.1f} m, "
+            f"major axis {c.ellipse_orientation_deg:.0f} deg)"
+        )
+    return text
+
+
 def _description(c: Candidate) -> str:
     """The placemark's balloon: score, video and time span, uncertainty, MGRS, the clip (relative link)."""
     ref = grid_reference(c.lat_deg, c.lon_deg)
     lines = [
         f"score {c.score:.2f}",
         f"{escape(c.video)} {_span(c)}",
-        f"95 % within {c.uncertainty_95_m:.1f} m",
+        _uncertainty(c),
         f"MGRS {ref.mgrs_spaced}",
     ]
     if c.clip:
@@ -142,7 +153,7 @@ def gpx_text(candidates: Sequence[Candidate]) -> str:
                 longitude=round(c.lon_deg, COORD_DECIMALS),
                 name=f"C{c.rank:02d}",
                 description=f"rank {c.rank}, score {c.score:.2f}, {c.video} {_span(c)}, "
-                f"95 % within {c.uncertainty_95_m:.1f} m",
+                f"{_uncertainty(c)}",
                 symbol="Flag, Red" if c.score >= SCORE_STYLES[0][0] else "Flag, Blue",
             )
         )

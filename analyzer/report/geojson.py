@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from analyzer.geo.local import LocalFrame
+from analyzer.geo.uncertainty import Ellipse95
 from analyzer.records import Candidate
 
 from .atomic import atomic_write_text
@@ -55,6 +57,10 @@ def point_feature(lat_deg: float, lon_deg: float, properties: Mapping[str, Any])
     return {"type": "Feature", "geometry": geometry, "properties": _json_safe(dict(properties))}
 
 
+def _metres(value: float) -> float | None:
+    return round(float(value), 2) if math.isfinite(value) else None
+
+
 def candidate_feature(c: Candidate) -> dict[str, Any]:
     """One candidate as a Point feature with the report's properties."""
     return point_feature(
@@ -69,7 +75,10 @@ def candidate_feature(c: Candidate) -> dict[str, Any]:
             "t_end_s": round(c.t_end_ns / 1e9, 3),
             "frame_start": c.frame_start,
             "frame_end": c.frame_end,
-            "uncertainty_95_m": round(c.uncertainty_95_m, 2) if math.isfinite(c.uncertainty_95_m) else None,
+            "uncertainty_95_m": _metres(c.uncertainty_95_m),
+            "ellipse_major_95_m": _metres(c.ellipse_major_95_m),
+            "ellipse_minor_95_m": _metres(c.ellipse_minor_95_m),
+            "ellipse_orientation_deg": _metres(c.ellipse_orientation_deg),
             "track_ids": list(c.track_ids),
             "n_frames": c.n_frames,
             "n_viewpoints": c.n_viewpoints,
@@ -79,6 +88,42 @@ def candidate_feature(c: Candidate) -> dict[str, Any]:
             "notes": list(c.notes),
         },
     )
+
+
+ELLIPSE_VERTICES = 36  # ring vertices of a candidate's 95 % ellipse (10 degrees apart)
+
+
+def ellipse_feature(c: Candidate, local: LocalFrame, vertices: int = ELLIPSE_VERTICES) -> dict[str, Any]:
+    """A candidate's 95 % ellipse as a Polygon (``geometry`` null without a finite ellipse): the ring of
+    :meth:`Ellipse95.polygon_en` about the candidate's (east, north) in the run's local frame, counter-clockwise
+    (RFC 7946 3.1.6)."""
+    ellipse = Ellipse95(c.ellipse_major_95_m, c.ellipse_minor_95_m, c.ellipse_orientation_deg)
+    geometry = None
+    values = (ellipse.semi_major_m, ellipse.semi_minor_m, ellipse.orientation_deg, c.east_m, c.north_m)
+    if all(math.isfinite(v) for v in values):
+        ring_en = ellipse.polygon_en(c.east_m, c.north_m, vertices)[::-1]  # polygon_en runs clockwise
+        ring = local.to_wgs84(ring_en[:, 0], ring_en[:, 1])
+        geometry = {"type": "Polygon", "coordinates": [[_position(lon, lat) for lat, lon, _ in ring]]}
+    properties = {
+        "kind": "candidate_ellipse",
+        "rank": c.rank,
+        "score": round(c.score, 4) if math.isfinite(c.score) else None,
+        "video": c.video,
+        "track_ids": list(c.track_ids),
+        "uncertainty_95_m": _metres(c.uncertainty_95_m),
+        "ellipse_major_95_m": _metres(ellipse.semi_major_m),
+        "ellipse_minor_95_m": _metres(ellipse.semi_minor_m),
+        "ellipse_orientation_deg": _metres(ellipse.orientation_deg),
+    }
+    return {"type": "Feature", "geometry": geometry, "properties": _json_safe(properties)}
+
+
+def write_candidate_ellipses(
+    path: str | Path, candidates: Iterable[Candidate], local: LocalFrame, name: str = "candidates-ellipses"
+) -> None:
+    """``candidates-ellipses.geojson``: one Polygon per candidate, in rank order."""
+    features = [ellipse_feature(c, local) for c in sorted(candidates, key=lambda c: c.rank)]
+    write_feature_collection(path, features, name)
 
 
 def douglas_peucker(xy: np.ndarray, tolerance: float) -> np.ndarray:

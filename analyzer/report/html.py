@@ -32,7 +32,13 @@ log = logging.getLogger(__name__)
 REPORT_NAME = "report.html"
 TIMELINE_MAX_TRACKS = 120  # the longest tracks drawn per video (every candidate span is drawn)
 TIMELINE_WIDTH_PX = 900
-LAYER_FILES = ("candidates.geojson", "events.geojson", "others.geojson", "coverage.geojson")
+LAYER_FILES = (
+    "candidates.geojson",
+    "candidates-ellipses.geojson",
+    "events.geojson",
+    "others.geojson",
+    "coverage.geojson",
+)
 
 
 def _asset(*parts: str) -> str:
@@ -92,6 +98,7 @@ def _map_data(run_dir: Path, local: LocalFrame, tiles: str) -> dict[str, Any]:
     return {
         "tiles": tiles,
         "candidates": _layer([f for f in candidates if f.get("properties", {}).get("kind") == "candidate"], local),
+        "ellipses": _layer(_features(run_dir, "candidates-ellipses.geojson"), local),  # none: circles are drawn
         "flights": _layer([f for f in candidates if f.get("properties", {}).get("kind") == "flight_path"], local),
         "events": _layer(_features(run_dir, "events.geojson"), local),
         "others": _layer(_features(run_dir, "others.geojson"), local),
@@ -105,6 +112,18 @@ def _fmt(value: Any, digits: int = 2) -> str:
     if isinstance(value, float):
         return f"{value:.{digits}f}"
     return escape(str(value)) if value is not None else "–"
+
+
+def _uncertainty(p: dict[str, Any]) -> str:
+    """``2.1 m`` (the semi-major axis) and, where the candidate has its ellipse, its axes and orientation."""
+    text = f"{_fmt(p.get('uncertainty_95_m'), 1)} m"
+    minor, bearing = p.get("ellipse_minor_95_m"), p.get("ellipse_orientation_deg")
+    if isinstance(minor, int | float) and isinstance(bearing, int | float):
+        text += (
+            f" (ellipse {_fmt(float(p.get('ellipse_major_95_m') or 0.0), 1)} × {_fmt(float(minor), 1)} m, "
+            f"major axis {float(bearing):.0f}° from north)"
+        )
+    return text
 
 
 def _candidate_card(p: dict[str, Any], lat: float, lon: float, events: dict[int, list[str]]) -> str:
@@ -126,7 +145,7 @@ def _candidate_card(p: dict[str, Any], lat: float, lon: float, events: dict[int,
                  f"(frames {p.get('frame_start')}–{p.get('frame_end')})"),
         ("lat, lon", f"{lat:.7f}, {lon:.7f}" if math.isfinite(lat) else "no position"),
         ("MGRS", escape(ref.mgrs_spaced) or "–"),
-        ("95 % within", f"{_fmt(p.get('uncertainty_95_m'), 1)} m"),
+        ("95 % within", _uncertainty(p)),
         ("tracks", escape(", ".join(str(t) for t in p.get("track_ids", [])))),
         ("seen", f"{p.get('n_frames')} frames, {p.get('n_viewpoints')} viewpoints"),
         ("events", escape("; ".join(events.get(rank, []))) or "–"),

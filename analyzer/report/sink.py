@@ -24,6 +24,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from analyzer.errors import OutputError
+from analyzer.geo.local import LocalFrame
 
 from .tables import PARQUET_COMPRESSION, DetectionTableWriter, TelemetryTableWriter, TrackTableWriter
 
@@ -173,12 +174,17 @@ class RunSink:
             self.record(name)
         write_others(self.root, rows)
 
-    def write_candidates(self, candidates: list[Any], flight_paths: dict[str, np.ndarray]) -> None:
-        from .geojson import write_candidates_geojson
+    def write_candidates(
+        self, candidates: list[Any], flight_paths: dict[str, np.ndarray], local: LocalFrame | None = None
+    ) -> None:
+        """``candidates.geojson``/``.csv`` and, given the run's local frame, ``candidates-ellipses.geojson``."""
+        from .geojson import write_candidate_ellipses, write_candidates_geojson
         from .tables import write_candidates_csv
 
         write_candidates_geojson(self.record("candidates.geojson"), candidates, flight_paths)
         write_candidates_csv(self.record("candidates.csv"), candidates)
+        if local is not None:
+            write_candidate_ellipses(self.record("candidates-ellipses.geojson"), candidates, local)
 
     def write_features(self, name: str, features: list[dict[str, Any]]) -> None:
         """``<name>.geojson``: a FeatureCollection with layer name ``name``."""

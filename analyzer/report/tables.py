@@ -308,6 +308,9 @@ CANDIDATE_CSV_COLUMNS = (
     "utm_northing_m",
     "mgrs",
     "uncertainty_95_m",
+    "ellipse_major_95_m",
+    "ellipse_minor_95_m",
+    "ellipse_orientation_deg",
     "track_ids",
     "n_frames",
     "n_viewpoints",
@@ -355,6 +358,9 @@ def candidate_csv_row(c: Candidate) -> dict[str, str]:
         "utm_northing_m": ref.utm_northing_m,
         "mgrs": ref.mgrs,
         "uncertainty_95_m": c.uncertainty_95_m,
+        "ellipse_major_95_m": c.ellipse_major_95_m,
+        "ellipse_minor_95_m": c.ellipse_minor_95_m,
+        "ellipse_orientation_deg": c.ellipse_orientation_deg,
         "n_frames": c.n_frames,
         "n_viewpoints": c.n_viewpoints,
         "mean_confidence": c.mean_confidence,
@@ -458,6 +464,9 @@ def read_candidates_csv(path: str | Path) -> list[Candidate]:
             clip=r["clip"],
             thumbnail=r["thumbnail"],
             notes=tuple(r["notes"]),
+            ellipse_major_95_m=num(r.get("ellipse_major_95_m")),  # absent in an older candidates.csv
+            ellipse_minor_95_m=num(r.get("ellipse_minor_95_m")),
+            ellipse_orientation_deg=num(r.get("ellipse_orientation_deg")),
         )
         for r in rows
     ]

@@ -30,6 +30,7 @@ JSON_FILES = {
     "run.json": "run",
     "metrics.json": "metrics",
     "candidates.geojson": "candidates.geojson",
+    "candidates-ellipses.geojson": "candidates-ellipses.geojson",
     "events.geojson": "events.geojson",
     "others.geojson": "others.geojson",
     "coverage.geojson": "coverage",

@@ -12,7 +12,7 @@ from analyzer.geo.local import LocalFrame
 from analyzer.records import Intrinsics
 from analyzer.report.coverage import coverage_features
 from analyzer.report.exports import write_exports
-from analyzer.report.geojson import write_candidates_geojson, write_feature_collection
+from analyzer.report.geojson import write_candidate_ellipses, write_candidates_geojson, write_feature_collection
 from analyzer.report.html import write_report
 
 from .builders import LAT0, LON0, VIDEO, make_candidate, write_output_dir
@@ -32,9 +32,12 @@ def write_report_dir(out: Path) -> Path:
             writer.write(np.full((32, 48, 3), 40 * rank, np.uint8))
         writer.release()
         extra = {"lat_deg": float("nan"), "lon_deg": float("nan")} if rank == 3 else {}
+        if rank == 1:  # rank 2 has no ellipse: the page draws its circle
+            extra = {"ellipse_major_95_m": 3.5, "ellipse_minor_95_m": 1.2, "ellipse_orientation_deg": 30.0}
         cands.append(make_candidate(rank, thumbnail=thumb, clip=clip, **extra))
     path = {VIDEO: (LAT0 + np.linspace(0, 5e-4, 20), LON0 + np.linspace(0, 8e-4, 20))}
     write_candidates_geojson(out / "candidates.geojson", cands, path)
+    write_candidate_ellipses(out / "candidates-ellipses.geojson", cands, LocalFrame(LAT0, LON0))
     write_exports(out, cands)
     write_feature_collection(out / "coverage.geojson", _coverage(), name="coverage")
     doc = json.loads((out / "run.json").read_text())

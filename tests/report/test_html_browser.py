@@ -22,6 +22,7 @@ pytest.importorskip("websocket", reason="websocket-client (the test extra) drive
 EXPRESSIONS = {
     "listed": "[...document.querySelectorAll('article.cand')].map(a => Number(a.dataset.rank))",
     "drawn": "document.getElementById('map').getAttribute('data-drawn')",
+    "ellipses": "document.getElementById('map').getAttribute('data-ellipses')",
     "paths": "document.querySelectorAll('#map path.leaflet-interactive').length",
     "labels": "[...document.querySelectorAll('.rank-label')].map(e => e.textContent)",
     "scale": "(document.querySelector('.leaflet-control-scale-line') || {}).textContent || null",
@@ -48,8 +49,9 @@ def test_loads_without_errors_and_lists_every_candidate(loaded) -> None:
 def test_map_is_drawn_with_labels_and_scale(loaded) -> None:
     _, page = loaded
     assert page.values["drawn"] == "2"  # the two candidates with a position
+    assert page.values["ellipses"] == "1"  # rank 1's ellipse polygon; rank 2 (no ellipse) keeps its circle
     assert sorted(page.values["labels"]) == ["1", "2"]
-    assert page.values["paths"] >= 2 + 2 + 1 + 1  # 95 % circles, markers, flight path, searched area
+    assert page.values["paths"] >= 2 + 2 + 1 + 1  # ellipse + circle, markers, flight path, area
     assert page.values["scale"] and page.values["scale"].strip().endswith("m")
     assert page.screenshot_png.startswith(b"\x89PNG") and len(page.screenshot_png) > 10_000
 

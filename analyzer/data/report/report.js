@@ -85,13 +85,24 @@
   overlays["Events (" + data.events.length + ")"] = events.addTo(map);
 
   var cands = L.layerGroup();
+  var ellipses = {};  // rank -> the 95 % ellipse's Polygon (candidates-ellipses.geojson); else a circle is drawn
+  (data.ellipses || []).forEach(function (f) {
+    if (f.g.type === "Polygon" && f.g[key].length) { ellipses[f.p.rank] = f.g[key]; }
+  });
+  var uncStyle = { color: "#c53030", weight: 1, fillOpacity: 0.15 };
   data.candidates.forEach(function (f) {
     var p = f.p;
-    L.circle(f.g[key], { radius: p.uncertainty_95_m, color: "#c53030", weight: 1, fillOpacity: 0.15 }).addTo(cands);
+    if (ellipses[p.rank]) {
+      L.polygon(ellipses[p.rank], uncStyle).addTo(cands);
+    } else if (p.uncertainty_95_m !== null) {
+      L.circle(f.g[key], L.extend({ radius: p.uncertainty_95_m }, uncStyle)).addTo(cands);
+    }
     var m = L.circleMarker(f.g[key], { radius: 5, color: "#c53030", weight: 2, fillColor: "#fff", fillOpacity: 1 });
     m.bindTooltip(String(p.rank), { permanent: true, direction: "right", className: "rank-label", offset: [6, 0] });
     m.bindPopup('<a href="#cand-' + p.rank + '">#' + p.rank + "</a> score " + p.score.toFixed(2) + "<br>" +
-      p.t_start_s.toFixed(1) + "–" + p.t_end_s.toFixed(1) + " s, ±" + p.uncertainty_95_m.toFixed(1) + " m");
+      p.t_start_s.toFixed(1) + "–" + p.t_end_s.toFixed(1) + " s, 95 % " + (p.ellipse_minor_95_m !== null &&
+        p.ellipse_minor_95_m !== undefined ? p.ellipse_major_95_m.toFixed(1) + " × " + p.ellipse_minor_95_m.toFixed(1) +
+        " m ellipse" : "±" + (p.uncertainty_95_m === null ? "?" : p.uncertainty_95_m.toFixed(1)) + " m"));
     m.addTo(cands);
     bounds.extend(m.getLatLng());
   });
@@ -120,5 +131,6 @@
   L.control.scale({ imperial: false, metric: true, maxWidth: 200 }).addTo(map);
   L.control.layers(null, overlays, { collapsed: false }).addTo(map);
   document.getElementById("map").setAttribute("data-drawn", String(data.candidates.length));
+  document.getElementById("map").setAttribute("data-ellipses", String(Object.keys(ellipses).length));
   window.addEventListener("beforeprint", function () { map.invalidateSize(); map.fitBounds(bounds.pad(0.1)); });
 })();

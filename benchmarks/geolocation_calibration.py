@@ -1,0 +1,243 @@
+"""Calibration of the 95 % ellipses: how often a person's true position is inside its track's and its place's.
+
+Geometry only, as in ``benchmarks/geolocation_terrain.py`` (its sortie set-up: the simulator's own flight, hilly
+terrain, persons and log errors, seeded as ``simulate_mission`` seeds them). Each static person's body point is
+projected through the *true* camera at ``--rate`` Hz, jittered by ``--pixel-sigma`` px, and located through the
+*logged* pose on the truth DEM. A person's frames split into passes (tracks) where they are out of view for more
+than ``--pass-gap`` s; each track is fused (median) and gets its ellipse from the shipped model
+(:func:`analyzer.geo.uncertainty.observation_covariance_parts`, the budget set to the simulated errors); the
+person's tracks are then one place (:func:`analyzer.rank.place_estimate`, as the rank stage merges them).
+
+Two disjoint seed sets: FIT (seeds 1..N) to find which error term is off, TEST (seeds 1001..1000+N), reported
+once. The located frames are cached per seed (``--cache``), so a change of the covariance model re-evaluates in
+seconds.
+
+    .venv/bin/python benchmarks/geolocation_calibration.py --set fit --seeds 40
+    .venv/bin/python benchmarks/geolocation_calibration.py --set test --seeds 40
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from analyzer.geo.geolocate import GeolocationParams, fuse_positions
+from analyzer.geo.local import LocalFrame
+from analyzer.geo.terrain import load_terrain, takeoff_height
+from analyzer.geo.uncertainty import ErrorBudget, Ellipse95, inside_95, observation_covariance_parts, view_columns
+from analyzer.rank import place_estimate
+from analyzer.records import Intrinsics
+from analyzer.simulate import SimulationParams
+from analyzer.simulate.flight import plan_trajectory
+from analyzer.simulate.layout import build_scene
+from analyzer.simulate.logs import LogErrorModel
+from analyzer.simulate.truth import write_dem
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from geolocation_terrain import _measured_views  # noqa: E402
+
+SET_FIRST_SEED = {"fit": 1, "test": 1001}
+MIN_TRACK_FRAMES = 5  # as [rank] min_located_frames
+
+
+def _params(seed: int, args: argparse.Namespace) -> SimulationParams:
+    return SimulationParams(
+        seed=seed,
+        duration_s=args.duration,
+        altitude_m=args.altitude,
+        terrain_relief_m=args.relief,
+        gnss_sigma_m=args.gnss,
+        attitude_sigma_deg=args.attitude,
+    )
+
+
+def collect(seed: int, args: argparse.Namespace, tmp: Path) -> dict[str, np.ndarray]:
+    """Every static person's located frames of one sortie: flat arrays with a ``person`` column."""
+    params = _params(seed, args)
+    streams = [np.random.default_rng(s) for s in np.random.SeedSequence(params.seed).spawn(6)]
+    rng_flight, rng_scene, rng_logs, _, rng_realism, _ = streams
+    intrinsics = Intrinsics.from_hfov(params.width, params.height, params.hfov_deg)
+    local = LocalFrame(params.origin_lat_deg, params.origin_lon_deg)
+    trajectory = plan_trajectory(params, rng_flight)
+    scene = build_scene(params, trajectory, intrinsics, rng_scene, rng_realism)
+    meas_model = LogErrorModel(params, trajectory, rng_logs)
+    t_s = np.arange(0.0, trajectory.end_s, 1.0 / args.rate)
+    truth = trajectory.at(t_s)
+    meas = meas_model.measure(truth, local)
+    dem_path = tmp / f"dem-{seed}.tif"
+    write_dem(dem_path, scene.terrain, scene.ground, params)
+    h0, _ = takeoff_height(meas.alt_msl_m, meas.alt_rel_m, "msl", 0.0)
+    cams = local.to_enu(meas.lat_deg, meas.lon_deg, meas.alt_rel_m)
+    pad = 3 * args.altitude + 50
+    bounds = (cams[:, 0].min() - pad, cams[:, 1].min() - pad, cams[:, 0].max() + pad, cams[:, 1].max() + pad)
+    grid, _ = load_terrain(dem_path, local, bounds, "msl", 0.0, h0)
+    views = _measured_views(meas, local, intrinsics, grid)
+    view_cols = np.column_stack(list(view_columns(views).values()))
+    rng = np.random.default_rng(1000 + seed)
+    out: dict[str, list[np.ndarray]] = {k: [] for k in ("person", "frame", "px", "ground", "truth")}
+    for person in scene.persons:
+        if person.moving:
+            continue
+        e, n = person.track_en[0]
+        up = float(scene.terrain.up_m(np.array([e]), np.array([n]))[0]) + args.target_height
+        for i in range(len(t_s)):
+            px = truth.camera_view(i, intrinsics).world_to_pixels(np.array([[e, n, up]]))[0]
+            if not (np.isfinite(px).all() and 0 <= px[0] < intrinsics.width and 0 <= px[1] < intrinsics.height):
+                continue
+            px = px + rng.normal(0.0, args.pixel_sigma, 2)
+            out["person"].append(np.array([person.object_id]))
+            out["frame"].append(np.array([i]))
+            out["px"].append(px)
+            out["ground"].append(views[i].pixels_to_ground(px[None], args.target_height)[0])
+            out["truth"].append(np.array([e, n]))
+    arrays = {k: np.array(v).reshape(len(v), -1) for k, v in out.items()}
+    frame = arrays["frame"][:, 0]
+    return {
+        "person": arrays["person"][:, 0],
+        "t_ns": np.round(t_s[frame] * 1e9).astype(np.int64),
+        "cams": cams[frame],
+        "view_cols": view_cols[frame],
+        "px": arrays["px"],
+        "ground": arrays["ground"],
+        "truth": arrays["truth"],
+        "gnss_correlation_s": np.array(params.gnss_correlation_s),
+        "attitude_correlation_s": np.array(params.attitude_correlation_s),
+        "alt_sigma_m": np.array(params.alt_sigma_m),
+    }
+
+
+def cached(seed: int, args: argparse.Namespace, tmp: Path) -> dict[str, np.ndarray]:
+    key = f"seed{seed}-r{args.relief:g}-a{args.altitude:g}-g{args.gnss:g}-t{args.attitude:g}-hz{args.rate:g}.npz"
+    path = args.cache / key
+    if not path.is_file():
+        args.cache.mkdir(parents=True, exist_ok=True)
+        np.savez(path, **collect(seed, args, tmp))
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files}
+
+
+def _passes(t_ns: np.ndarray, gap_s: float) -> np.ndarray:
+    """Pass label of each (time-sorted) frame: a new pass after more than ``gap_s`` out of view."""
+    return np.concatenate([[0], np.cumsum(np.diff(t_ns) > gap_s * 1e9)])
+
+
+def evaluate(data: dict[str, np.ndarray], args: argparse.Namespace, seed: int) -> list[dict]:
+    """Per person: its place's (and each of its tracks') error and whether truth is inside the ellipse."""
+    budget = ErrorBudget(
+        gnss_sigma_m=args.gnss,
+        gnss_vertical_sigma_m=float(data["alt_sigma_m"]),
+        attitude_sigma_deg=args.attitude,
+        lens_sigma_px=args.pixel_sigma,
+        gnss_correlation_s=float(data["gnss_correlation_s"]) if args.averaging else 0.0,
+        attitude_correlation_s=float(data["attitude_correlation_s"]) if args.averaging else 0.0,
+    )
+    geo = GeolocationParams(gnss_sigma_m=args.gnss, attitude_sigma_deg=args.attitude)
+    rows = []
+    for person in np.unique(data["person"]):
+        sel = (data["person"] == person) & np.isfinite(data["ground"]).all(axis=1)
+        t, truth = data["t_ns"][sel], data["truth"][sel][0]
+        tracks = []
+        for label in np.unique(passes := _passes(t, args.pass_gap)):
+            k = passes == label
+            if k.sum() < MIN_TRACK_FRAMES:
+                continue
+            cams, ground = data["cams"][sel][k], data["ground"][sel][k]
+            shared, indep = observation_covariance_parts(
+                cams, data["view_cols"][sel][k], data["px"][sel][k], ground, t[k], budget, geo.independent_look_s
+            )
+            fused = fuse_positions(ground, cams, t[k], geo)
+            cov = shared + indep
+            tracks.append(
+                {"east_m": fused.east_m, "north_m": fused.north_m, "isotropic_95_m": fused.uncertainty_95_m}
+                | {f"cov_{c}_m2": cov[i, j] for c, (i, j) in (("ee", (0, 0)), ("en", (0, 1)), ("nn", (1, 1)))}
+                | {f"cov_shared_{c}_m2": shared[i, j] for c, (i, j) in (("ee", (0, 0)), ("en", (0, 1)), ("nn", (1, 1)))}
+            )
+        if not tracks:
+            continue
+        members = pd.DataFrame(tracks)
+        track_xy = members[["east_m", "north_m"]].to_numpy()
+        track_inside = [
+            bool(inside_95(xy - truth, np.array([[r.cov_ee_m2, r.cov_en_m2], [r.cov_en_m2, r.cov_nn_m2]]))[0])
+            for xy, r in zip(track_xy, members.itertuples(), strict=True)
+        ]
+        center, cov = place_estimate(members)
+        ell = Ellipse95.of(cov)
+        rows.append(
+            {
+                "seed": seed,
+                "person": int(person),
+                "tracks": len(tracks),
+                "error_m": float(np.hypot(*(center - truth))),
+                "inside_95": bool(inside_95(center - truth, cov)[0]),
+                "tracks_inside_95": int(sum(track_inside)),
+                "semi_major_m": ell.semi_major_m,
+                "semi_minor_m": ell.semi_minor_m,
+            }
+        )
+    return rows
+
+
+def summarize(rows: list[dict], args: argparse.Namespace, seeds: list[int], seconds: float) -> dict:
+    inside = np.array([r["inside_95"] for r in rows])
+    n_tracks = sum(r["tracks"] for r in rows)
+    multi = np.array([r["tracks"] > 1 for r in rows])
+    return {
+        "set": args.set,
+        "seeds": f"{seeds[0]}..{seeds[-1]}",
+        "persons": len(rows),
+        "places_inside_95": round(float(inside.mean()), 3),
+        "multi_track_places": int(multi.sum()),
+        "multi_track_places_inside_95": round(float(inside[multi].mean()), 3) if multi.any() else None,
+        "tracks": n_tracks,
+        "tracks_inside_95": round(sum(r["tracks_inside_95"] for r in rows) / max(n_tracks, 1), 3),
+        "median_error_m": round(float(np.median([r["error_m"] for r in rows])), 3),
+        "median_semi_major_m": round(float(np.median([r["semi_major_m"] for r in rows])), 3),
+        "median_semi_minor_m": round(float(np.median([r["semi_minor_m"] for r in rows])), 3),
+        "bias_averaging": args.averaging,
+        "seconds": round(seconds, 1),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--set", choices=sorted(SET_FIRST_SEED), default="fit", help="fit: seeds 1..N, test: 1001..")
+    ap.add_argument("--seeds", type=int, default=40, help="sorties in the set")
+    ap.add_argument("--relief", type=float, default=30.0, help="terrain relief (m)")
+    ap.add_argument("--altitude", type=float, default=60.0, help="flight height over take-off (m)")
+    ap.add_argument("--gnss", type=float, default=0.1, help="GNSS 1-sigma of the slow error (m)")
+    ap.add_argument("--attitude", type=float, default=0.5, help="attitude 1-sigma of the slow error (deg)")
+    ap.add_argument("--duration", type=float, default=90.0)
+    ap.add_argument("--rate", type=float, default=5.0, help="frames per second located")
+    ap.add_argument("--pixel-sigma", type=float, default=1.0)
+    ap.add_argument("--target-height", type=float, default=0.5)
+    ap.add_argument("--pass-gap", type=float, default=2.0, help="out of view longer than this: a new track (s)")
+    ap.add_argument(
+        "--averaging",
+        action="store_true",
+        help="budget: GNSS and attitude errors decorrelate with the simulator's correlation times (default: constant)",
+    )
+    ap.add_argument("--cache", type=Path, default=Path(tempfile.gettempdir()) / "geolocation-calibration")
+    ap.add_argument("--json", type=Path, help="write the per-person rows and the summary here")
+    args = ap.parse_args(argv)
+    started = time.perf_counter()
+    seeds = list(range(SET_FIRST_SEED[args.set], SET_FIRST_SEED[args.set] + args.seeds))
+    rows: list[dict] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in seeds:
+            rows.extend(evaluate(cached(seed, args, Path(tmp)), args, seed))
+    summary = summarize(rows, args, seeds, time.perf_counter() - started)
+    print(json.dumps(summary, indent=1))
+    if args.json:
+        args.json.write_text(json.dumps({"summary": summary, "rows": rows}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
