@@ -81,26 +81,29 @@ def collect(seed: int, args: argparse.Namespace, tmp: Path) -> dict[str, np.ndar
     views = _measured_views(meas, local, intrinsics, grid)
     view_cols = np.column_stack(list(view_columns(views).values()))
     rng = np.random.default_rng(1000 + seed)
+    static = [p for p in scene.persons if not p.moving]
+    ids = np.array([p.object_id for p in static])
+    en = np.array([p.track_en[0] for p in static]).reshape(-1, 2)
+    body = np.column_stack([en, scene.terrain.up_m(en[:, 0], en[:, 1]) + args.target_height])
     out: dict[str, list[np.ndarray]] = {k: [] for k in ("person", "frame", "px", "ground", "truth")}
-    for person in scene.persons:
-        if person.moving:
+    for i in range(len(t_s)):  # all persons of a frame at once
+        px = truth.camera_view(i, intrinsics).world_to_pixels(body)
+        seen = np.isfinite(px).all(axis=1) & (px[:, 0] >= 0) & (px[:, 0] < intrinsics.width)
+        seen &= (px[:, 1] >= 0) & (px[:, 1] < intrinsics.height)
+        if not seen.any():
             continue
-        e, n = person.track_en[0]
-        up = float(scene.terrain.up_m(np.array([e]), np.array([n]))[0]) + args.target_height
-        for i in range(len(t_s)):
-            px = truth.camera_view(i, intrinsics).world_to_pixels(np.array([[e, n, up]]))[0]
-            if not (np.isfinite(px).all() and 0 <= px[0] < intrinsics.width and 0 <= px[1] < intrinsics.height):
-                continue
-            px = px + rng.normal(0.0, args.pixel_sigma, 2)
-            out["person"].append(np.array([person.object_id]))
-            out["frame"].append(np.array([i]))
-            out["px"].append(px)
-            out["ground"].append(views[i].pixels_to_ground(px[None], args.target_height)[0])
-            out["truth"].append(np.array([e, n]))
-    arrays = {k: np.array(v).reshape(len(v), -1) for k, v in out.items()}
-    frame = arrays["frame"][:, 0]
+        jittered = px[seen] + rng.normal(0.0, args.pixel_sigma, (int(seen.sum()), 2))
+        out["person"].append(ids[seen])
+        out["frame"].append(np.full(int(seen.sum()), i))
+        out["px"].append(jittered)
+        out["ground"].append(views[i].pixels_to_ground(jittered, args.target_height))
+        out["truth"].append(en[seen])
+    arrays = {k: np.concatenate(v) for k, v in out.items()}
+    order = np.lexsort((arrays["frame"], arrays["person"]))
+    arrays = {k: v[order] for k, v in arrays.items()}
+    frame = arrays["frame"]
     return {
-        "person": arrays["person"][:, 0],
+        "person": arrays["person"],
         "t_ns": np.round(t_s[frame] * 1e9).astype(np.int64),
         "cams": cams[frame],
         "view_cols": view_cols[frame],

@@ -95,3 +95,40 @@ def test_a_track_ellipse_from_the_run_tables_stretches_along_the_oblique_look() 
         ground, t, ErrorBudget.from_params(Geo), 1.0,
     )
     assert Ellipse95.of(direct).semi_major_m == pytest.approx(out["ellipse_major_95_m"])
+
+
+def test_a_place_averages_independent_parts_and_bounds_shared_ones() -> None:
+    from analyzer.geo.uncertainty import place_covariance
+
+    cov = np.array([np.diag([1.0, 4.0]), np.diag([1.0, 4.0])])
+    one = place_covariance(np.ones(1), np.zeros((1, 2)), cov[:1], 0.25 * cov[:1])
+    assert np.allclose(one, cov[0])  # one member: its own covariance
+    xy = np.zeros((2, 2))
+    assert np.allclose(place_covariance(np.ones(2), xy, cov, np.zeros_like(cov)), cov[0] / 2)  # independent
+    assert np.allclose(place_covariance(np.ones(2), xy, cov, cov), cov[0])  # one shared bias: no averaging
+    # Any correlation of the shared parts: the bound holds in every direction (here fully correlated draws).
+    rng = np.random.default_rng(1)
+    shared = np.array([np.diag([1.0, 0.2]), np.array([[0.5, 0.3], [0.3, 0.9]])])
+    z = rng.standard_normal((40_000, 2))
+    draws = 0.25 * z @ np.linalg.cholesky(shared[0]).T + 0.75 * z @ np.linalg.cholesky(shared[1]).T
+    bound = place_covariance(np.array([1.0, 3.0]), xy, shared, shared)
+    for u in np.array([[1, 0], [0, 1], [0.6, 0.8], [0.8, -0.6]]):
+        assert np.var(draws @ u) <= u @ bound @ u + 1e-3
+    spread = place_covariance(np.ones(2), np.array([[-1.0, 0.0], [1.0, 0.0]]), cov, np.zeros_like(cov))
+    assert np.allclose(spread, cov[0] / 2 + np.diag([1.0, 0.0]))  # members 2 m apart widen the place east-west
+
+
+def test_a_candidate_merged_from_two_tracks_carries_the_place_ellipse() -> None:
+    from analyzer.rank import place_estimate
+
+    members = pd.DataFrame(
+        {
+            "east_m": [0.0, 0.0], "north_m": [0.0, 0.0], "isotropic_95_m": [2.0, 2.0],
+            "cov_ee_m2": [0.5, 0.5], "cov_en_m2": [0.0, 0.0], "cov_nn_m2": [0.1, 0.1],
+            "cov_shared_ee_m2": [0.0, 0.0], "cov_shared_en_m2": [0.0, 0.0], "cov_shared_nn_m2": [0.1, 0.1],
+        }
+    )
+    center, cov = place_estimate(members)
+    assert np.allclose(center, 0.0) and np.allclose(cov, np.diag([0.25, 0.1]))
+    legacy = place_estimate(members[["east_m", "north_m", "isotropic_95_m"]])[1]  # no ellipses: the circles
+    assert np.allclose(legacy, (2.0 / 2.4477) ** 2 * np.eye(2), rtol=1e-4)
