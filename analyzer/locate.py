@@ -163,7 +163,9 @@ def mission_target(
     run_json = path / "run.json"
     if path.is_dir() and run_json.is_file():
         if pipeline is not None or camera_spec is not None or time_offset_s is not None:
-            raise UsageError(f"{path}: a run folder carries its pipeline, camera and time offset; give the mission instead")
+            raise UsageError(
+                f"{path}: a run folder carries its pipeline, camera and time offset; give the mission instead"
+            )
         return _run_target(run_json)
     from analyzer.config import load_pipeline
     from analyzer.mission import discover_sorties
@@ -228,7 +230,9 @@ def locate_in_mission(
         raise TelemetryError(prep.log_name, f"no pose at {t_frame:.3f} s (frame {i}): outside the log or in a gap")
     point = view.pixels_to_ground_enu(np.array([[u, v]], np.float64))[0]
     if not np.isfinite(point).all():
-        raise InputError(sortie.video, f"pixel ({u:g}, {v:g}) at {t_frame:.3f} s meets no ground (horizon or off the DEM)")
+        raise InputError(
+            sortie.video, f"pixel ({u:g}, {v:g}) at {t_frame:.3f} s meets no ground (horizon or off the DEM)"
+        )
     lat, lon, _ = local.to_wgs84(point[0], point[1])[0]
     both = np.isfinite(prep.poses.alt_msl_m) & np.isfinite(prep.poses.alt_rel_m)
     takeoff = float(np.median(prep.poses.alt_msl_m[both] - prep.poses.alt_rel_m[both])) if both.any() else None

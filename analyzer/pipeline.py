@@ -182,6 +182,7 @@ class PreparedVideo:
     fps: float | None
     temperature_c: Any
     geo_notes: tuple[str, ...] = ()  # what geolocation assumed (the DEM, the take-off height), for run.json
+    telemetry: dict[str, Any] = field(default_factory=dict)  # run.json's per-video telemetry faults report
 
 
 def prepare_video(
@@ -201,16 +202,17 @@ def prepare_video(
     flight_log, log_name = flight_log_of(sortie, source, telemetry_cfg)
     if telemetry_cfg.coverage != "skip":  # its message names the log's own sample times and the hold separately
         coverage_check(flight_log, int(frame_times[0]), int(frame_times[-1]), telemetry_cfg, "error")
-    poses = poses_at(flight_log, frame_times, telemetry_cfg)
-    camera_enu = local.to_enu(poses.lat_deg, poses.lon_deg, poses.alt_rel_m)
     spec = camera_spec or cfg.params("camera").preset
     intrinsics = getattr(source, "intrinsics", None) or resolve_camera(spec, source.width, source.height)
+    from analyzer.telemetry.faults import telemetry_report
+
+    flight_log, report, fault_notes = telemetry_report(flight_log, source, frame_times, telemetry_cfg, intrinsics)
+    poses = poses_at(flight_log, frame_times, telemetry_cfg)
+    camera_enu = local.to_enu(poses.lat_deg, poses.lon_deg, poses.alt_rel_m)
     from analyzer.geo.terrain import check_footprints, mission_terrain
 
     terrain, geo_notes = mission_terrain(geo, poses, flight_log.format, local, camera_enu)
-    from analyzer.telemetry.faults import detect_faults
-
-    geo_notes += [fault.note() for fault in detect_faults(flight_log)]  # reported in run.json assumptions
+    geo_notes += fault_notes  # reported in run.json assumptions
     views = camera_views(poses, camera_enu, intrinsics, geo.ground_elevation_m, terrain)
     if terrain is not None:
         check_footprints(views, frame_times, terrain)
@@ -228,6 +230,7 @@ def prepare_video(
         fps=float(source.fps) if source.fps else None,
         temperature_c=getattr(source, "temperature_c", None),
         geo_notes=tuple(geo_notes),
+        telemetry=report,
     )
 
 
@@ -374,6 +377,7 @@ def video_stats(prep: PreparedVideo, frame_stride: int, n_done: int, skipped: in
             flag.name.lower(): int(((flags & int(flag)) != 0).sum()) for flag in PoseFlag if flag.value
         },
         "assumptions": _assumptions(prep.poses) + list(prep.geo_notes),
+        "telemetry": prep.telemetry,
     }
 
 

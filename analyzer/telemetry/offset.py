@@ -29,7 +29,7 @@ BASELINE_S = 0.5  # time between the two poses whose image shift is predicted
 SMOOTH_S = 0.3  # moving average of both motion signals: phase-correlation and GNSS-speed noise
 
 
-def _rotations_enu_from_cam(p: PoseSeries) -> np.ndarray:
+def rotations_enu_from_cam(p: PoseSeries) -> np.ndarray:
     """``(N, 3, 3)`` camera-to-ENU rotations of interpolated poses (NaN rows where angles are unknown)."""
     from scipy.spatial.transform import Rotation
 
@@ -72,7 +72,7 @@ def expected_image_motion(
             np.maximum(p.alt_rel_m, MIN_HEIGHT_M),
         ]
     )
-    rot = _rotations_enu_from_cam(p)
+    rot = rotations_enu_from_cam(p)
     axis = rot[:, :, 2]  # optical axis in ENU
     with np.errstate(invalid="ignore", divide="ignore"):
         reach = -center[:, 2] / axis[:, 2]

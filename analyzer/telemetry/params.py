@@ -14,6 +14,8 @@ COVERAGE_POLICIES = ("error", "skip")
 GIMBAL_FRAMES = ("auto", "earth", "body")
 
 NADIR_PITCH_DEG = -90.0
+YAW_BIAS_MODES = ("report", "estimate", "off")  # analyzer.telemetry.yaw_bias
+MAX_YAW_BIAS_DEG = 180.0
 
 
 BAG_KEYS = frozenset(
@@ -87,6 +89,11 @@ class TelemetryParams(Params):
         None, lo=-500.0, hi=9000.0, doc="altitude of the take-off point on the position's datum (a bag "
         "without a height topic: height above take-off = fix altitude minus this)"
     )  # fmt: skip
+    yaw_bias: Any = param(
+        "report", doc='gimbal-yaw bias of the log against the image motion: "report" (estimate, report in '
+        'run.json), "estimate" (estimate and correct), "off", or degrees to subtract from the logged yaw '
+        "(analyzer.telemetry.yaw_bias)"
+    )  # fmt: skip
 
     @classmethod
     def from_table(cls, table: Any, key: str = "telemetry") -> TelemetryParams:
@@ -111,6 +118,7 @@ class TelemetryParams(Params):
                 parse_iso_ns(self.video_start)
             except ValueError:
                 raise ConfigError(f"{key}.video_start", "must be an ISO 8601 date and time") from None
+        _check_yaw_bias(self.yaw_bias, f"{key}.yaw_bias")
         check_keys(self.bag, BAG_KEYS, f"{key}.bag")
         _non_empty(self.bag, f"{key}.bag")
         axes = self.bag.get("gimbal_axes", "flu")
@@ -122,6 +130,9 @@ class TelemetryParams(Params):
         out = super().schema(describe)
         table = out["properties"]["gimbal_default"]
         out["properties"]["gimbal_default"] = {"oneOf": [{"enum": ["nadir"]}, table]}
+        yaw = {"oneOf": [{"enum": list(YAW_BIAS_MODES)}, {"type": "number", "minimum": -MAX_YAW_BIAS_DEG,
+                                                            "maximum": MAX_YAW_BIAS_DEG}]}  # fmt: skip
+        out["properties"]["yaw_bias"] = out["properties"]["yaw_bias"] | yaw
         return out
 
     @property
@@ -131,6 +142,14 @@ class TelemetryParams(Params):
     @property
     def csv_delimiter(self) -> str:
         return self.csv.delimiter
+
+
+def _check_yaw_bias(value: Any, where: str) -> None:
+    if isinstance(value, str):
+        if value not in YAW_BIAS_MODES:
+            raise ConfigError(where, f"must be one of {', '.join(YAW_BIAS_MODES)} or degrees, got {value!r}")
+    elif isinstance(value, bool) or not isinstance(value, int | float) or not abs(value) <= MAX_YAW_BIAS_DEG:
+        raise ConfigError(where, f"must be one of {', '.join(YAW_BIAS_MODES)} or degrees within ±180, got {value!r}")
 
 
 def _non_empty(table: dict[str, str], where: str) -> None:

@@ -3,7 +3,6 @@ preparation lands on the simulated person it shows; errors are one line naming t
 
 from __future__ import annotations
 
-import csv
 import json
 from pathlib import Path
 
@@ -14,6 +13,7 @@ from analyzer.errors import InputError, UsageError
 from analyzer.geo.local import geodesic_distance_m
 from analyzer.locate import locate_in_mission, mission_target
 from analyzer.simulate import SimulationParams, simulate_mission
+from person_boxes import static_person_boxes
 
 FPS = 10.0
 
@@ -25,25 +25,8 @@ def sortie(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return root
 
 
-def _static_person_boxes(mission: Path) -> list[tuple[int, float, float, float, float]]:
-    """(frame 0-based, box centre u, v, true lat, lon) of fully visible sitting or lying persons."""
-    with (mission / "truth" / "persons.csv").open(newline="") as fh:
-        persons = {
-            int(r["person_id"]): (float(r["lat_deg"]), float(r["lon_deg"]))
-            for r in csv.DictReader(fh)
-            if r["moving"] == "0" and r["posture"] in ("sitting", "lying")
-        }
-    out = []
-    for line in (mission / "truth" / "gt.txt").read_text().splitlines():
-        frame, pid, x, y, w, h, _conf, _cls, vis = line.split(",")
-        if int(pid) in persons and float(vis) >= 0.99:
-            u, v = float(x) + float(w) / 2, float(y) + float(h) / 2
-            out.append((int(frame) - 1, u, v, *persons[int(pid)]))
-    return out
-
-
 def test_a_persons_box_centre_lands_within_a_metre_of_the_person(sortie: Path) -> None:
-    boxes = _static_person_boxes(sortie)
+    boxes = static_person_boxes(sortie)
     assert len(boxes) >= 10
     target = mission_target(sortie)
     errors = []
