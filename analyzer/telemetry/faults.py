@@ -105,9 +105,15 @@ def telemetry_report(
     ``cfg`` is the video's TelemetryParams; ``source`` its frames (for the image motion)."""
     from analyzer.telemetry.yaw_bias import resolve_yaw_bias
 
+    notes = []
+    if cfg.flight_log:
+        flight_log = _combined(flight_log, cfg)
+        from analyzer.telemetry.combine import combined_note
+
+        notes.append(combined_note(flight_log.meta))
     faults = detect_faults(flight_log)
     flight_log, yaw = resolve_yaw_bias(flight_log, source, frame_times_ns, cfg, intrinsics)
-    notes = [fault.note() for fault in faults]
+    notes += [fault.note() for fault in faults]
     if yaw is not None:
         notes.append(yaw.note())
         if yaw.mode == "estimate" and not yaw.observable:
@@ -117,5 +123,17 @@ def telemetry_report(
     report = {
         "faults": [dataclasses.asdict(f) for f in faults],
         "yaw_bias": None if yaw is None else yaw.as_dict(),
+        "combined": flight_log.meta.get("combined"),
     }
     return flight_log, report, notes
+
+
+def _combined(video_log: PoseSeries, cfg: Any) -> PoseSeries:
+    """The video's log combined with ``[telemetry] flight_log`` (:mod:`analyzer.telemetry.combine`)."""
+    from pathlib import Path
+
+    from analyzer.telemetry import load_flight_log
+    from analyzer.telemetry.combine import combine_logs
+
+    flight = load_flight_log(Path(cfg.flight_log), dataclasses.replace(cfg, format="auto", flight_log=""))
+    return combine_logs(video_log, flight)

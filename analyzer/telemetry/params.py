@@ -89,6 +89,10 @@ class TelemetryParams(Params):
         None, lo=-500.0, hi=9000.0, doc="altitude of the take-off point on the position's datum (a bag "
         "without a height topic: height above take-off = fix altitude minus this)"
     )  # fmt: skip
+    flight_log: str = param(
+        "", doc="the aircraft's whole-flight log (a CSV) to combine with each video's SRT, the better source "
+        "per field (analyzer.telemetry.combine); empty: none"
+    )  # fmt: skip
     yaw_bias: Any = param(
         "report", doc='gimbal-yaw bias of the log against the image motion: "report" (estimate, report in '
         'run.json), "estimate" (estimate and correct), "off", or degrees to subtract from the logged yaw '
