@@ -25,7 +25,16 @@ import pandas as pd
 
 from analyzer.geo.geolocate import R95_PER_SIGMA, GeolocationParams, count_viewpoints, fuse_positions
 from analyzer.geo.local import LocalFrame
-from analyzer.geo.uncertainty import ELLIPSE_COLUMNS, Ellipse95, covariance_matrices, place_covariance, track_ellipse
+from analyzer.geo.uncertainty import (
+    ELLIPSE_COLUMNS,
+    SHARED_COLUMNS,
+    SHARED_GROUPS,
+    Ellipse95,
+    covariance_matrices,
+    pair_correlation,
+    place_covariance,
+    track_ellipse,
+)
 from analyzer.params import Params, param
 from analyzer.records import Candidate
 
@@ -212,21 +221,29 @@ def place_estimate(members: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
     """A place's ``(east, north)`` and ``(2, 2)`` covariance from its member tracks' summary rows.
 
     The position is the mean weighted by the tracks' isotropic precisions (``isotropic_95_m``); the covariance
-    combines the members' ellipses the same way (:func:`analyzer.geo.uncertainty.place_covariance`). A member
-    without an ellipse counts as its isotropic circle, all of it shared."""
+    combines the members' ellipses with the same weights (:func:`analyzer.geo.uncertainty.place_covariance`):
+    their shared parts correlated by the time between the tracks (:func:`pair_correlation`). A member without an
+    ellipse counts as its isotropic circle, all of it a bias that never decorrelates."""
     r95 = members["isotropic_95_m"].to_numpy(np.float64)
     inv_var = 1.0 / np.maximum(r95 / R95_PER_SIGMA, 1e-3) ** 2
     xy = members[["east_m", "north_m"]].to_numpy(np.float64)
     center = (xy * inv_var[:, None]).sum(axis=0) / inv_var.sum()
+    m, nan = len(members), np.full((len(members), 2, 2), np.nan)
+    has = {"cov_ee_m2", "gnss_correlation_s", *SHARED_COLUMNS} <= set(members.columns)
+    cov = covariance_matrices(members, "cov") if has else nan
+    shared = np.stack([covariance_matrices(members, f"cov_{g}") if has else nan for g in SHARED_GROUPS])
+    missing = ~(np.isfinite(cov).all(axis=(1, 2)) & np.isfinite(shared).all(axis=(0, 2, 3)))
     circle = (r95 / R95_PER_SIGMA)[:, None, None] ** 2 * np.eye(2)
-    names = {f"{p}_{c}_m2" for p in ("cov", "cov_shared") for c in ("ee", "en", "nn")}
-    if names <= set(members.columns):
-        cov, shared = covariance_matrices(members, "cov"), covariance_matrices(members, "cov_shared")
-    else:
-        cov = shared = np.full_like(circle, np.nan)
-    missing = ~(np.isfinite(cov).all(axis=(1, 2)) & np.isfinite(shared).all(axis=(1, 2)))
-    cov, shared = np.where(missing[:, None, None], circle, cov), np.where(missing[:, None, None], circle, shared)
-    return center, place_covariance(inv_var, xy, cov, shared)
+    cov = np.where(missing[:, None, None], circle, cov)
+    shared = np.where(missing[None, :, None, None], 0.0, shared)
+    shared[0] = np.where(missing[:, None, None], circle, shared[0])  # "fixed": never decorrelates
+    rho = [np.ones((m, m))]
+    for g in SHARED_GROUPS[1:]:
+        taus = members[f"{g}_correlation_s"].to_numpy(np.float64) if has else np.zeros(0)
+        tau = float(taus[np.isfinite(taus)].max()) if np.isfinite(taus).any() else 0.0
+        t0, t1 = members["t_start_ns"].to_numpy(), members["t_end_ns"].to_numpy()
+        rho.append(pair_correlation(t0, t1, members["video"].to_numpy(), tau))
+    return center, place_covariance(inv_var, xy, cov, shared, np.stack(rho))
 
 
 def build_candidates(

@@ -31,7 +31,14 @@ import pandas as pd
 from analyzer.geo.geolocate import GeolocationParams, fuse_positions
 from analyzer.geo.local import LocalFrame
 from analyzer.geo.terrain import load_terrain, takeoff_height
-from analyzer.geo.uncertainty import ErrorBudget, Ellipse95, inside_95, observation_covariance_parts, view_columns
+from analyzer.geo.uncertainty import (
+    SHARED_COLUMNS,
+    ErrorBudget,
+    Ellipse95,
+    inside_95,
+    observation_covariance_parts,
+    view_columns,
+)
 from analyzer.rank import place_estimate
 from analyzer.records import Intrinsics
 from analyzer.simulate import SimulationParams
@@ -137,7 +144,7 @@ def evaluate(data: dict[str, np.ndarray], args: argparse.Namespace, seed: int) -
         gnss_sigma_m=args.gnss,
         gnss_vertical_sigma_m=float(data["alt_sigma_m"]),
         attitude_sigma_deg=args.attitude,
-        lens_sigma_px=args.pixel_sigma,
+        lens_sigma_px=0.0,  # the simulated lens is the model's: the pixel jitter is per-frame noise (the scatter)
         gnss_correlation_s=float(data["gnss_correlation_s"]) if args.averaging else 0.0,
         attitude_correlation_s=float(data["attitude_correlation_s"]) if args.averaging else 0.0,
     )
@@ -156,11 +163,14 @@ def evaluate(data: dict[str, np.ndarray], args: argparse.Namespace, seed: int) -
                 cams, data["view_cols"][sel][k], data["px"][sel][k], ground, t[k], budget, geo.independent_look_s
             )
             fused = fuse_positions(ground, cams, t[k], geo)
-            cov = shared + indep
+            cov = shared.sum(axis=0) + indep
             tracks.append(
-                {"east_m": fused.east_m, "north_m": fused.north_m, "isotropic_95_m": fused.uncertainty_95_m}
-                | {f"cov_{c}_m2": cov[i, j] for c, (i, j) in (("ee", (0, 0)), ("en", (0, 1)), ("nn", (1, 1)))}
-                | {f"cov_shared_{c}_m2": shared[i, j] for c, (i, j) in (("ee", (0, 0)), ("en", (0, 1)), ("nn", (1, 1)))}
+                {"video": "sortie.mp4", "t_start_ns": int(t[k].min()), "t_end_ns": int(t[k].max())}
+                | {"east_m": fused.east_m, "north_m": fused.north_m, "isotropic_95_m": fused.uncertainty_95_m}
+                | {"cov_ee_m2": cov[0, 0], "cov_en_m2": cov[0, 1], "cov_nn_m2": cov[1, 1]}
+                | dict(zip(SHARED_COLUMNS, shared[:, [0, 0, 1], [0, 1, 1]].ravel(), strict=True))
+                | {"gnss_correlation_s": budget.gnss_correlation_s}
+                | {"attitude_correlation_s": budget.attitude_correlation_s}
             )
         if not tracks:
             continue

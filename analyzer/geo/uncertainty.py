@@ -26,14 +26,15 @@ import numpy as np
 
 R95_PER_SIGMA = float(np.sqrt(-2.0 * np.log(0.05)))  # 2.4477: sqrt of chi-square(2 dof) at 0.95
 CHI2_2_95 = -2.0 * float(np.log(0.05))  # 5.991
+CHI2_2_99 = -2.0 * float(np.log(0.01))  # 9.210: a member outside its 99 % ellipse disagrees with the model
 MAD_TO_SIGMA = 1.4826
 SOURCES = (
     "gnss_east",
     "gnss_north",
     "gnss_up",
-    "attitude_x",
-    "attitude_y",
-    "attitude_z",
+    "attitude_pitch",
+    "attitude_yaw",
+    "attitude_roll",
     "time_offset",
     "lens_x",
     "lens_y",
@@ -41,6 +42,10 @@ SOURCES = (
 )
 GNSS_SOURCES = (0, 1, 2)
 ATTITUDE_SOURCES = (3, 4, 5)
+# The shared (bias) part of a track's covariance, by how it decorrelates between tracks: "fixed" never does
+# (time offset, lens, ground height), "gnss" and "attitude" with their correlation times (0 = never).
+SHARED_GROUPS = ("fixed", "gnss", "attitude")
+_GROUP_SOURCES = ((6, 7, 8, 9), GNSS_SOURCES, ATTITUDE_SOURCES)
 ROTATION_COLUMNS = tuple(f"r{i}{j}" for i in range(3) for j in range(3))  # R_enu_from_cam, row-major
 
 
@@ -140,7 +145,12 @@ def ground_shifts(
     sig = budget.sigmas(focal_px)
     rays = targets - cams
     up = targets[:, 2]
-    axes = [rotations[:, :, j] for j in range(3)]
+    # The log's attitude error is an error of its angles: pitch tilts about the camera's x (right) axis, yaw turns
+    # about the vertical, roll about the optical axis (z). Near nadir a yaw error moves the ground point little;
+    # a rotation about the camera's y axis (a pan, range x angle across the look) is no error a log's angles make.
+    vertical = np.broadcast_to(np.array([0.0, 0.0, 1.0]), (k, 3))
+    axes = [rotations[:, :, 0], vertical, rotations[:, :, 2]]
+    lens_axes = [rotations[:, :, 0], rotations[:, :, 1]]
     out = np.zeros((k, 2, len(SOURCES)))
     for s in range(len(SOURCES)):
         hits = []
@@ -154,7 +164,7 @@ def ground_shifts(
             elif s == 6:
                 c = cams + velocity * delta[:, None]
             elif s < 9:
-                r = _rotate(rays, axes[s - 7], delta)
+                r = _rotate(rays, lens_axes[s - 7], delta)
             else:
                 u = up + delta
             hits.append(_plane_hit(c, r, u))
@@ -165,16 +175,15 @@ def ground_shifts(
 def covariance_parts(
     shifts: np.ndarray, points_en: np.ndarray, t_ns: np.ndarray, budget: ErrorBudget, independent_look_s: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``(shared, independent)``: the two ``(2, 2)`` parts of the covariance of a track's fused (median) point,
+    """``(shared (G, 2, 2), independent (2, 2))``: the parts of the covariance of a track's fused (median) point,
     from its frames' ``shifts (K, 2, S)``, per-frame points ``(K, 2)`` and times ``(K,)``.
 
-    ``shared`` is the bias term (errors of the log that a track's frames have in common, and tracks of the same
-    place may share too); ``independent`` is the frames' own scatter over the number of independent looks (it
-    averages out over tracks)."""
-    nan = np.full((2, 2), np.nan)
+    ``shared`` is the bias term of each of :data:`SHARED_GROUPS` (errors the track's frames have in common,
+    which other tracks of the same place may share too); ``independent`` is the frames' own scatter over the
+    number of independent looks (it averages out over tracks)."""
     ok = np.isfinite(shifts).all(axis=(1, 2)) & np.isfinite(points_en).all(axis=1)
     if not ok.any():
-        return nan, nan
+        return np.full((len(SHARED_GROUPS), 2, 2), np.nan), np.full((2, 2), np.nan)
     shifts, pts, t = shifts[ok], points_en[ok], np.asarray(t_ns, np.float64)[ok]
     span_s = float(t.max() - t.min()) / 1e9
     n_eff = np.ones(len(SOURCES))
@@ -183,7 +192,8 @@ def covariance_parts(
             n_eff[list(group)] = 1.0 + span_s / (2.0 * tau)  # the mean of an OU process over T >> tau
     # The mean over frames of each frame's J J^T, not J_mean J_mean^T: passes that look from opposite sides
     # would cancel in J_mean, while their errors (minutes apart) do not.
-    shared = np.einsum("kis,kjs->ij", shifts / n_eff, shifts) / len(shifts)
+    per_source = np.einsum("kis,kjs->sij", shifts / n_eff, shifts) / len(shifts)
+    shared = np.stack([per_source[list(g)].sum(axis=0) for g in _GROUP_SOURCES])
     independent = np.zeros((2, 2))
     if len(pts) >= 2:
         center = np.median(pts, axis=0)
@@ -199,7 +209,7 @@ def track_covariance(
 ) -> np.ndarray:
     """The ``(2, 2)`` covariance of a track's fused point: the sum of :func:`covariance_parts`."""
     shared, independent = covariance_parts(shifts, points_en, t_ns, budget, independent_look_s)
-    return shared + independent
+    return shared.sum(axis=0) + independent
 
 
 NADIR_RAY_HORIZONTAL = 0.02  # rays closer to straight down (~1 deg) take the track's median body-point height
@@ -253,9 +263,11 @@ def observation_covariance_parts(
 def observation_covariance(*args: Any) -> np.ndarray:
     """The covariance of one track (:func:`observation_covariance_parts`' arguments): shared + independent."""
     shared, independent = observation_covariance_parts(*args)
-    return shared + independent
+    return shared.sum(axis=0) + independent
 
 
+_COV_PARTS = ("ee", "en", "nn")
+SHARED_COLUMNS = tuple(f"cov_{g}_{c}_m2" for g in SHARED_GROUPS for c in _COV_PARTS)  # covariance_parts' shared
 ELLIPSE_COLUMNS = (
     "ellipse_major_95_m",
     "ellipse_minor_95_m",
@@ -263,37 +275,62 @@ ELLIPSE_COLUMNS = (
     "cov_ee_m2",
     "cov_en_m2",
     "cov_nn_m2",
-    "cov_shared_ee_m2",  # the part of cov_* a place's tracks may share (covariance_parts' bias term)
-    "cov_shared_en_m2",
-    "cov_shared_nn_m2",
+    *SHARED_COLUMNS,
+    "gnss_correlation_s",  # the budget's, with which the shared gnss/attitude parts decorrelate between tracks
+    "attitude_correlation_s",
 )
 
 
 def covariance_matrices(table: Any, prefix: str) -> np.ndarray:
     """``(N, 2, 2)`` covariances from a table's ``<prefix>_ee_m2``, ``_en_m2``, ``_nn_m2`` columns."""
-    ee, en, nn = (np.asarray(table[f"{prefix}_{c}_m2"], np.float64) for c in ("ee", "en", "nn"))
+    ee, en, nn = (np.asarray(table[f"{prefix}_{c}_m2"], np.float64) for c in _COV_PARTS)
     return np.stack([np.stack([ee, en], axis=-1), np.stack([en, nn], axis=-1)], axis=-2)
 
 
+def pair_correlation(t_start_ns: np.ndarray, t_end_ns: np.ndarray, video: np.ndarray, tau_s: float) -> np.ndarray:
+    """``(M, M)`` correlation of a decorrelating (Ornstein-Uhlenbeck) bias between tracks' spans:
+    ``exp(-gap / tau)`` with the time between the spans (0 where they overlap); 1 everywhere for ``tau`` 0
+    (a bias that never decorrelates); 0 between different videos when ``tau`` > 0 (their clocks are not one)."""
+    m = len(t_start_ns)
+    if tau_s <= 0:
+        return np.ones((m, m))
+    s, e = np.asarray(t_start_ns, np.float64), np.asarray(t_end_ns, np.float64)
+    gap = np.maximum(0.0, np.maximum(s[:, None], s[None, :]) - np.minimum(e[:, None], e[None, :])) / 1e9
+    video = np.asarray(video)
+    return np.where(video[:, None] == video[None, :], np.exp(-gap / tau_s), 0.0)
+
+
 def place_covariance(
-    weights: np.ndarray, xy: np.ndarray, cov: np.ndarray, shared: np.ndarray, spread: bool = True
+    weights: np.ndarray, xy: np.ndarray, cov: np.ndarray, shared: np.ndarray, rho: np.ndarray
 ) -> np.ndarray:
     """The ``(2, 2)`` covariance of a place: the mean of its member tracks' points ``xy (M, 2)`` with weights
-    ``(M,)``, from their covariances ``cov (M, 2, 2)`` and the ``shared (M, 2, 2)`` part of each.
+    ``(M,)``, from their covariances ``cov (M, 2, 2)``, the shared parts ``shared (G, M, 2, 2)`` of each and the
+    correlation ``rho (G, M, M)`` of each shared part between members (:func:`pair_correlation`).
 
-    With normalised weights ``a``: ``sum a_i shared_i + sum a_i^2 (cov_i - shared_i)``. The independent parts
-    average out as in any weighted mean. The shared parts (the log's bias, common to fragments of one sighting
-    and, for a constant bias, to every pass) are not assumed to average at all: whatever their correlation,
-    ``var(u . sum a_i e_i) <= (sum a_i sd_i(u))^2 <= sum a_i var_i(u)`` in every direction ``u``, so the
-    weighted mean of the shared parts bounds them, and equals them when the members share one bias. With
-    ``spread``, the members' scatter about the place (the population covariance) is added: tracks that disagree
-    by more than their ellipses (a group, a mislocated fragment) widen the place rather than being hidden."""
+    With normalised weights ``a``, the independent parts (``cov - sum_g shared_g``) average as in any weighted
+    mean, ``sum a_i^2 C_i``. The cross-covariance of two members' shared parts is unknown beyond their
+    correlation; it is taken as ``rho_ij (S_i + S_j) / 2``: the members' own for ``i = j``, nothing between
+    independent ones, and for ``rho = 1`` (one bias: fragments of one sighting, or a bias that never averages)
+    ``sum a_i S_i``, which bounds the mean's variance in every direction whatever the members' bias directions
+    (``var(u . sum a_i e_i) <= (sum a_i sd_i(u))^2 <= sum a_i var_i(u)``).
+
+    The members' scatter about the place is what these errors make, so it is not added again (on the
+    calibration benchmark it pushed the places to 100 %) -- unless a member lies outside its own 99 % ellipse
+    about the place (``cov_i`` + the place's): then the members disagree by more than the model explains (a
+    group, a mislocated fragment) and their population covariance is added, widening the place."""
     w = np.asarray(weights, np.float64)
     a = w / w.sum()
-    cov = np.einsum("m,mij->ij", a, shared) + np.einsum("m,mij->ij", a**2, cov - shared)
-    if spread and len(xy) > 1:
-        cov = cov + np.cov(np.asarray(xy, np.float64).T, bias=True)
-    return cov
+    out = np.einsum("m,mij->ij", a**2, cov - shared.sum(axis=0))
+    for s_g, r_g in zip(shared, rho, strict=True):
+        pair = a[:, None] * a[None, :] * r_g  # (M, M) weights of (S_i + S_j) / 2
+        out = out + np.einsum("m,mij->ij", pair.sum(axis=1), s_g)  # symmetric: the two halves are equal
+    xy = np.asarray(xy, np.float64)
+    if len(xy) > 1:
+        d = xy - a @ xy
+        m2 = np.einsum("mi,mij,mj->m", d, np.linalg.pinv(cov + out), d)
+        if np.any(m2 > CHI2_2_99):
+            out = out + np.cov(xy.T, bias=True)
+    return out
 
 
 def track_ellipse(
@@ -320,10 +357,11 @@ def track_ellipse(
     ok = np.isfinite(cams).all(axis=1) & np.isfinite(cols).all(axis=1) & np.isfinite(ground_en).all(axis=1)
     if ok.sum() < 1:
         return circle
+    budget = ErrorBudget.from_params(geo)
     shared, independent = observation_covariance_parts(
-        cams[ok], cols[ok], centers[ok], ground_en[ok], t_ns[ok], ErrorBudget.from_params(geo), geo.independent_look_s
+        cams[ok], cols[ok], centers[ok], ground_en[ok], t_ns[ok], budget, geo.independent_look_s
     )
-    cov = shared + independent
+    cov = shared.sum(axis=0) + independent
     e = Ellipse95.of(cov)
     if not np.isfinite(e.semi_major_m):
         return circle
@@ -335,7 +373,7 @@ def track_ellipse(
         "cov_ee_m2": float(cov[0, 0]),
         "cov_en_m2": float(cov[0, 1]),
         "cov_nn_m2": float(cov[1, 1]),
-        "cov_shared_ee_m2": float(shared[0, 0]),
-        "cov_shared_en_m2": float(shared[0, 1]),
-        "cov_shared_nn_m2": float(shared[1, 1]),
+        **dict(zip(SHARED_COLUMNS, shared[:, [0, 0, 1], [0, 1, 1]].ravel().tolist(), strict=True)),
+        "gnss_correlation_s": budget.gnss_correlation_s,
+        "attitude_correlation_s": budget.attitude_correlation_s,
     }
