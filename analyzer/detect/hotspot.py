@@ -163,8 +163,8 @@ class HotspotDetector:
         # Group the points by component (sort + reduceat: an order of magnitude faster than ufunc.at).
         order = np.argsort(lab, kind="stable")
         lab_sorted = lab[order]
-        starts = np.flatnonzero(np.r_[True, lab_sorted[1:] != lab_sorted[:-1]])
-        count = np.diff(np.r_[starts, len(lab_sorted)])
+        starts = np.concatenate(([0], np.flatnonzero(lab_sorted[1:] != lab_sorted[:-1]) + 1))  # np.r_ costs ~20 us
+        count = np.diff(starts, append=len(lab_sorted))
         px_x, px_y = xy[order, 0], xy[order, 1]
         res = residual[px_y, px_x].astype(np.float64)
         peak = np.maximum.reduceat(res, starts)
