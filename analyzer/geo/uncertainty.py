@@ -1,20 +1,22 @@
-"""Geolocation uncertainty per track: a 2x2 (east, north) covariance and its 95 % ellipse.
+"""Geolocation uncertainty per track and per place: a 2x2 (east, north) covariance and its 95 % ellipse.
 
 Linearised error propagation. For every located frame of a track the ground point is recomputed with each error
 source moved by +-1 sigma (a central numeric Jacobian, all frames at once): the aircraft position (GNSS east,
-north, up), the camera attitude (a rotation about each camera axis: x right = tilt, y down = pan, z optical =
-roll), the time offset between video and log (the camera displaced along its velocity), the lens (a residual
-pointing error of ``lens_sigma_px`` about the camera's x and y axes) and the terrain height (``dem_sigma_m``). Each
-perturbed ray is intersected with the horizontal plane through the frame's body point (the terrain's slope over
-a metre-scale shift is ignored: a linearisation at the point).
+north, up), the camera attitude as errors of the logged angles (pitch: about the camera's x axis; yaw: about the
+vertical; roll: about the optical axis), the time offset between video and log (the camera displaced along its
+velocity), the lens (a residual pointing error of ``lens_sigma_px`` about the camera's x and y axes) and the
+terrain height (``dem_sigma_m``). Each perturbed ray is intersected with the horizontal plane through the
+frame's body point (the terrain's slope over a metre-scale shift is ignored: a linearisation at the point).
 
 The track's fused point is a median over its frames; a source's bias term is the mean over the frames of
 ``J J^T`` (not ``J_mean J_mean^T``: passes from opposite sides would cancel there, their errors do not),
 divided by ``1 + span / (2 correlation)`` for the sources that decorrelate (GNSS and attitude,
-``*_correlation_s``; 0 = never). The frames' own scatter adds a random term (the robust covariance of
-the points over the number of independent looks). The 95 % ellipse has semi-axes ``sqrt(chi2_2(0.95) * lambda)``
-(2.4477 sigma) along the covariance's eigenvectors; orientation is the major axis' bearing from north, clockwise,
-in [0, 180).
+``*_correlation_s``; 0 = never). The bias terms are kept by group (:data:`SHARED_GROUPS`) because tracks of one
+place share them; the frames' own scatter adds an independent term (the robust covariance of the points over
+the number of independent looks). A place (:func:`place_covariance`) averages the independent terms and
+correlates the shared ones by the time between its tracks. The 95 % ellipse has semi-axes
+``sqrt(chi2_2(0.95) * lambda)`` (2.4477 sigma) along the covariance's eigenvectors; orientation is the major
+axis' bearing from north, clockwise, in [0, 180).
 """
 
 from __future__ import annotations
@@ -238,9 +240,10 @@ def observation_covariance_parts(
     budget: ErrorBudget,
     independent_look_s: float,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The ``(shared, independent)`` covariance parts (:func:`covariance_parts`) of one track from its frames: cameras ``(K, 3)``, :func:`view_columns` rows ``(K, 13)``,
-    box centres ``(K, 2)`` px, located points ``(K, 2)``, times ``(K,)``. The body point's height is where the
-    pixel's (pinhole) ray reaches the located point, so flat ground and a DEM are treated alike."""
+    """The ``(shared (G, 2, 2), independent)`` parts (:func:`covariance_parts`) of one track's covariance from
+    its frames: cameras ``(K, 3)``, :func:`view_columns` rows ``(K, 13)``, box centres ``(K, 2)`` px, located
+    points ``(K, 2)``, times ``(K,)``. The body point's height is where the pixel's (pinhole) ray reaches the
+    located point, so flat ground and a DEM are treated alike."""
     rotations = view_cols[:, :9].reshape(-1, 3, 3)
     fx, fy, cx, cy = view_cols[:, 9:].T
     cam_rays = np.column_stack([(centers_px[:, 0] - cx) / fx, (centers_px[:, 1] - cy) / fy, np.ones(len(fx))])
