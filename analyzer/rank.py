@@ -229,7 +229,7 @@ def place_estimate(members: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
     xy = members[["east_m", "north_m"]].to_numpy(np.float64)
     center = (xy * inv_var[:, None]).sum(axis=0) / inv_var.sum()
     m, nan = len(members), np.full((len(members), 2, 2), np.nan)
-    has = {"cov_ee_m2", "gnss_correlation_s", *SHARED_COLUMNS} <= set(members.columns)
+    has = {"cov_ee_m2", "gnss_correlation_s", "attitude_correlation_s", *SHARED_COLUMNS} <= set(members.columns)
     cov = covariance_matrices(members, "cov") if has else nan
     shared = np.stack([covariance_matrices(members, f"cov_{g}") if has else nan for g in SHARED_GROUPS])
     missing = ~(np.isfinite(cov).all(axis=(1, 2)) & np.isfinite(shared).all(axis=(0, 2, 3)))
