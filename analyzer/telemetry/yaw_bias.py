@@ -226,6 +226,8 @@ def resolve_yaw_bias(
         estimate = YawBiasEstimate(float("nan"), float("nan"), 0, False, "given", float(setting), field)
         return corrected(flight_log, float(setting), field), estimate
     pairs = measure_pairs(source, frame_times_ns)
+    if len(pairs.t0_ns) < MIN_PAIRS:  # a short video: nothing to estimate from
+        return flight_log, YawBiasEstimate(float("nan"), float("nan"), len(pairs.t0_ns), False, setting, 0.0, "")
     plain = dataclasses.replace(cfg, smooth_s=0.0)
     at0 = poses_at(flight_log, pairs.t0_ns, plain, check_gnss=False)
     at1 = poses_at(flight_log, pairs.t1_ns, plain, check_gnss=False)
