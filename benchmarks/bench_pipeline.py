@@ -9,9 +9,12 @@ memory is that run's own: (1) the baseline, decoding alone with the project's vi
 part as a ratio to the decode baseline, the whole run's frames/s (clips, thumbnails, tables and reports
 included) and peak RSS, so "memory flat as the video grows" can be read off.
 
-``--compare-code DIR`` also runs the whole job with another version of the package (DIR holds its ``analyzer/``,
-e.g. ``git archive <commit> analyzer | tar -x -C DIR``), interleaved with this one's, and prints the ratio of
-the two whole-run times measured in the same benchmark run.
+``--compare-code DIR`` also runs the whole job with another version of the package (DIR holds its ``analyzer/``
+with the ``pipelines``/``schemas`` its links point to, e.g. ``git worktree add --detach DIR <commit>``),
+interleaved with this one's, and prints the ratio of
+the two whole-run times (and of the per-frame stages, and of decoding) measured in the same benchmark run.
+The children run as ``python benchmarks/bench_pipeline.py``, so ``PYTHONPATH`` comes before the editable
+install; ``python -m`` from the repository root would import the working tree's ``analyzer`` instead.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import argparse
 import json
 import os
 import resource
+import shutil
 import subprocess
 import sys
 import time
@@ -92,6 +96,27 @@ def in_subprocess(*args: str, code: str | None = None) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def per_frame_seconds(run: dict) -> float:
+    """Seconds in the per-frame stages (decode ... write) of one run, from run.json's stage timings."""
+    return sum(v["seconds"] for v in run["stage_timings"].values() if isinstance(v, dict))
+
+
+def whole_runs(
+    video: str, out: str, pipeline: str, clips: str, repeat: int, other_code: str | None
+) -> tuple[list[dict], list[dict]]:
+    """``repeat`` whole runs of this code (and of ``other_code``), interleaved, the first of each pair
+    alternating: a loaded machine drifts, so only same-benchmark ratios mean anything."""
+    runs: list[dict] = []
+    others: list[dict] = []
+    jobs = [(runs, None)] + ([(others, other_code)] if other_code else [])
+    for k in range(repeat):
+        for target, code in jobs if k % 2 == 0 else jobs[::-1]:
+            where = out if code is None else out + "-other"
+            shutil.rmtree(where, ignore_errors=True)  # the benchmark's own; another version's may refuse --force
+            target.append(in_subprocess("--child", "run", video, where, pipeline, clips, code=code))
+    return runs, others
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--durations", type=float, nargs="+", default=[30.0, 120.0])
@@ -114,17 +139,11 @@ def main() -> None:
         base = in_subprocess("--child", "decode", video)
         clips = "0" if args.no_clips else "1"
         out = str(CACHE / f"run-{int(duration)}s")
-        runs, others = [], []
-        for _ in range(args.repeat):
-            runs.append(in_subprocess("--child", "run", video, out, args.pipeline, clips))
-            if args.compare_code:
-                others.append(
-                    in_subprocess("--child", "run", video, out + "-other", args.pipeline, clips, code=args.compare_code)
-                )
+        runs, others = whole_runs(video, out, args.pipeline, clips, args.repeat, args.compare_code)
         run = min(runs, key=lambda r: r["seconds"])
         st = run["stage_timings"]
         frames = st["frames"]
-        per_frame_s = sum(v["seconds"] for k, v in st.items() if isinstance(v, dict))
+        per_frame_s = per_frame_seconds(run)
         print(f"\n{duration:.0f} s sortie, {frames} frames")
         print(
             f"  decode alone (baseline)      {base['fps']:8.0f} frames/s   peak RSS {base['peak_rss_mb']:.0f} MB"
@@ -141,6 +160,7 @@ def main() -> None:
             f"  whole run incl. mission stages  {whole} frames/s   "
             f"peak RSS {run['peak_rss_mb']:.0f} MB   candidates {run['candidates']}"
         )
+        print(f"  per-frame stages (s): { {k: v['seconds'] for k, v in st.items() if isinstance(v, dict)} }")
         print(f"  mission-level stages (s): {run['mission_timings_s']}")
         if others:
             pairs = ", ".join(f"{o['seconds'] / r['seconds']:.2f}" for r, o in zip(runs, others, strict=True))
@@ -149,11 +169,23 @@ def main() -> None:
                 for r, o in zip(runs, others, strict=True)
             )
             other_fps = ", ".join(f"{frames / o['seconds']:.0f}" for o in others)
+            per_frame = ", ".join(
+                f"{per_frame_seconds(o) / per_frame_seconds(r):.2f}" for r, o in zip(runs, others, strict=True)
+            )
+            decode = ", ".join(
+                f"{o['stage_timings']['decode']['seconds'] / r['stage_timings']['decode']['seconds']:.2f}"
+                for r, o in zip(runs, others, strict=True)
+            )
             print(
                 f"  --compare-code: whole run {other_fps} frames/s; "
                 f"its time / this time {pairs}; clips s (it/this) {clip_pairs}; "
                 f"peak RSS {min(o['peak_rss_mb'] for o in others):.0f} MB"
             )
+            print(f"  --compare-code: per-frame stages its time / this time {per_frame}; decode stage {decode}")
+            best = min(others, key=lambda o: o["seconds"])
+            stages = {k: v["seconds"] for k, v in best["stage_timings"].items() if isinstance(v, dict)}
+            print(f"  --compare-code: per-frame stages (s) {stages}")
+            print(f"  --compare-code: mission-level stages (s) {best['mission_timings_s']}")
 
 
 if __name__ == "__main__":
