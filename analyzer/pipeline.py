@@ -204,7 +204,7 @@ def prepare_video(
         coverage_check(flight_log, int(frame_times[0]), int(frame_times[-1]), telemetry_cfg, "error")
     spec = camera_spec or cfg.params("camera").preset
     intrinsics = getattr(source, "intrinsics", None) or resolve_camera(spec, source.width, source.height)
-    from analyzer.telemetry.faults import telemetry_report
+    from analyzer.telemetry.checks import telemetry_report
 
     flight_log, report, fault_notes = telemetry_report(flight_log, source, frame_times, telemetry_cfg, intrinsics)
     poses = poses_at(flight_log, frame_times, telemetry_cfg)

@@ -10,24 +10,20 @@
 * the gimbal-yaw bias between the log and the image motion (:mod:`analyzer.telemetry.yaw_bias`): estimated,
   reported, applied as ``[telemetry] yaw_bias`` says.
 
-:func:`telemetry_report` runs them all for one video: run.json's per-video ``telemetry`` and its notes.
+:func:`analyzer.telemetry.checks.telemetry_report` runs them all for one video (with the second log's
+combination): run.json's per-video ``telemetry`` and its notes.
 
 Not detected yet: a frozen position while only the image moves.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import logging
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from analyzer.geo.local import LocalFrame
-from analyzer.records import Intrinsics, PoseSeries
-
-log = logging.getLogger(__name__)
+from analyzer.records import PoseSeries
 
 MAX_SPEED_MPS = 40.0  # faster than any multirotor a SAR team flies
 FROZEN_S = 2.0
@@ -97,43 +93,3 @@ def detect_faults(
             )
     return sorted(faults, key=lambda f: f.start_s)
 
-
-def telemetry_report(
-    flight_log: PoseSeries, source: Any, frame_times_ns: np.ndarray, cfg: Any, intrinsics: Intrinsics
-) -> tuple[PoseSeries, dict[str, Any], list[str]]:
-    """One video's telemetry checks: ``(the log to use, run.json's "telemetry" entry, assumption notes)``.
-    ``cfg`` is the video's TelemetryParams; ``source`` its frames (for the image motion)."""
-    from analyzer.telemetry.yaw_bias import resolve_yaw_bias
-
-    notes = []
-    if cfg.flight_log:
-        flight_log = _combined(flight_log, cfg)
-        from analyzer.telemetry.combine import combined_note
-
-        notes.append(combined_note(flight_log.meta))
-    faults = detect_faults(flight_log)
-    flight_log, yaw = resolve_yaw_bias(flight_log, source, frame_times_ns, cfg, intrinsics)
-    notes += [fault.note() for fault in faults]
-    if yaw is not None:
-        notes.append(yaw.note())
-        if yaw.mode == "estimate" and not yaw.observable:
-            log.warning("%s: %s", flight_log.source, yaw.note())
-        elif yaw.mode == "report" and yaw.observable and abs(yaw.bias_deg) > max(3 * yaw.sigma_deg, 2.0):
-            log.warning("%s: %s", flight_log.source, yaw.note())
-    report = {
-        "faults": [dataclasses.asdict(f) for f in faults],
-        "yaw_bias": None if yaw is None else yaw.as_dict(),
-        "combined": flight_log.meta.get("combined"),
-    }
-    return flight_log, report, notes
-
-
-def _combined(video_log: PoseSeries, cfg: Any) -> PoseSeries:
-    """The video's log combined with ``[telemetry] flight_log`` (:mod:`analyzer.telemetry.combine`)."""
-    from pathlib import Path
-
-    from analyzer.telemetry import load_flight_log
-    from analyzer.telemetry.combine import combine_logs
-
-    flight = load_flight_log(Path(cfg.flight_log), dataclasses.replace(cfg, format="auto", flight_log=""))
-    return combine_logs(video_log, flight)

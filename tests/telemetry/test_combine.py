@@ -90,7 +90,7 @@ def test_a_flight_log_of_another_flight_is_refused() -> None:
 
 def test_telemetry_flight_log_combines_in_the_pipelines_telemetry_report(tmp_path: Path) -> None:
     from analyzer.cameras import resolve_camera
-    from analyzer.telemetry.faults import telemetry_report
+    from analyzer.telemetry.checks import telemetry_report
     from analyzer.telemetry.params import TelemetryParams
 
     f = _flight()
