@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -147,7 +146,8 @@ def test_coverage_check() -> None:
     assert coverage_check(log, 0, 41 * S, {}).complete
 
 
-def test_many_frames_in_one_call_is_fast() -> None:
+def test_many_frames_in_one_call_equal_frame_by_frame() -> None:
+    """The vectorised lookup over many frames gives what one call per frame gives (its speed is a benchmark's)."""
     n_log, n_frames = 20_000, 200_000
     t = np.arange(n_log) * (S // 10)
     rng = np.random.default_rng(1)
@@ -162,11 +162,12 @@ def test_many_frames_in_one_call_is_fast() -> None:
         gimbal_roll_deg=np.zeros(n_log),
     )
     frames = np.linspace(0, t[-1], n_frames).astype(np.int64)
-    t0 = time.perf_counter()
     p = poses_at(log, frames, {})
-    elapsed = time.perf_counter() - t0
     assert len(p) == n_frames and np.isfinite(p.gimbal_pitch_deg).all()
-    assert elapsed < 2.0, f"{elapsed:.2f} s for {n_frames} frames"
+    for k in rng.choice(n_frames, 5, replace=False):
+        one = poses_at(log, frames[k : k + 1], {})
+        for name in ("lat_deg", "lon_deg", "alt_rel_m", "gimbal_pitch_deg", "gimbal_yaw_deg"):
+            np.testing.assert_allclose(getattr(p, name)[k], getattr(one, name)[0], rtol=0, atol=1e-9)
 
 
 def test_no_frame_with_a_position_is_refused() -> None:
