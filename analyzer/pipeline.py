@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import logging
 import time
-from collections import OrderedDict
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -122,32 +121,12 @@ def reid_collector(cfg: PipelineConfig) -> Any:
     return build_collector(params, "reid")
 
 
-# The flight logs parsed last, by file identity and [telemetry] table: the mission frame and the preparation of
-# the mission's first video read the same log (a 2-minute SRT parses in ~0.3 s). Parsed logs are never modified.
-_PARSED_LOGS: OrderedDict[tuple[str, int, int, str], PoseSeries] = OrderedDict()
-PARSED_LOGS_KEPT = 2
-
-
-def _parsed_log(path: Path, telemetry_cfg: TelemetryParams) -> PoseSeries:
-    from analyzer.telemetry import load_flight_log
-
-    try:
-        st = path.stat()
-    except OSError:
-        return load_flight_log(path, telemetry_cfg)  # its own error names the file
-    key = (str(path.resolve()), st.st_mtime_ns, st.st_size, repr(telemetry_cfg))
-    log = _PARSED_LOGS.get(key)
-    if log is None:
-        log = _PARSED_LOGS[key] = load_flight_log(path, telemetry_cfg)
-        while len(_PARSED_LOGS) > PARSED_LOGS_KEPT:
-            _PARSED_LOGS.popitem(last=False)
-    return log
-
-
 def flight_log_of(sortie: Sortie, source: Any, telemetry_cfg: TelemetryParams) -> tuple[PoseSeries, str]:
     """The sortie's flight log (its file, else the poses ``source`` carries) and the name to report it by."""
     if sortie.log is not None:
-        return _parsed_log(Path(sortie.log), telemetry_cfg), str(sortie.log)
+        from analyzer.telemetry import load_flight_log
+
+        return load_flight_log(sortie.log, telemetry_cfg), str(sortie.log)
     from analyzer.telemetry import embedded_flight_log
 
     # the same [telemetry] parameters and checks as a log file; keys that cannot apply are refused
