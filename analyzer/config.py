@@ -63,6 +63,21 @@ class PipelineParams(Params):
     name: str = param("", min_length=1, doc="the pipeline's name (default: the file's stem)")
     description: str = param("")
     frame_stride: int = param(1, lo=1, doc="analyse every Nth frame (the tracker steps by the real time between them)")
+    analysis_fps: float = param(
+        0.0, lo=0.0, hi=1000.0,
+        doc="analyse about this many frames per second of video (stride = round(video fps / analysis_fps), at least "
+        "1); 0: every frame_stride-th frame",
+    )
+
+    def check(self, key: str) -> None:
+        if self.analysis_fps > 0 and self.frame_stride != 1:
+            raise ConfigError(f"{key}.analysis_fps", "give frame_stride or analysis_fps, not both")
+
+    def stride_for(self, video_fps: float | None) -> int:
+        """The frame stride of a video with this frame rate (stills and unknown rates: ``frame_stride``)."""
+        if self.analysis_fps <= 0 or not video_fps:
+            return self.frame_stride
+        return max(1, round(video_fps / self.analysis_fps))
 
 
 @dataclass(frozen=True)

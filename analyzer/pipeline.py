@@ -225,7 +225,7 @@ class VideoStages:
     frame_stride: int
 
 
-def build_stages(cfg: PipelineConfig) -> VideoStages:
+def build_stages(cfg: PipelineConfig, video_fps: float | None = None) -> VideoStages:
     from analyzer.detect.registry import build_detector
     from analyzer.preprocess import build_preprocessor
     from analyzer.track import build_tracker
@@ -239,7 +239,7 @@ def build_stages(cfg: PipelineConfig) -> VideoStages:
         tracker=tracker,
         report_threshold=report_threshold,
         target_height_m=cfg.params("geolocate").target_height_m,
-        frame_stride=cfg.params("pipeline").frame_stride,
+        frame_stride=cfg.params("pipeline").stride_for(video_fps),
     )
 
 
@@ -376,7 +376,7 @@ def analyze_video(
 
     with open_source(sortie.video, cfg.params("source")) as source:
         prep = prepare_video(sortie, source, cfg, camera_spec, local)
-        stages = build_stages(cfg)
+        stages = build_stages(cfg, prep.fps)
         writers.telemetry.write_series(prep.name, np.arange(len(prep.frame_times_ns)), prep.poses, prep.camera_enu)
         n_done, skipped = run_frames(source, prep, stages, writers, local, clock, frame_hook, progress)
     stats = video_stats(prep, stages.frame_stride, n_done, skipped)

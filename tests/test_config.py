@@ -51,3 +51,14 @@ def test_overrides_apply_and_are_validated():
     cfg = load_pipeline(None, {"telemetry": {"time_offset_s": 1.5}})
     assert cfg.tables["telemetry"]["time_offset_s"] == 1.5
     assert cfg.tables["telemetry"]["max_gap_s"] == 2.0
+
+
+def test_analysis_fps_sets_each_video_s_stride(tmp_path):
+    p = tmp_path / "rate.toml"
+    p.write_text("[pipeline]\nanalysis_fps = 10.0\n")
+    params = load_pipeline(p).params("pipeline")
+    assert [params.stride_for(fps) for fps in (30.0, 29.97, 25.0, 10.0, 8.0, None)] == [3, 3, 2, 1, 1, 1]
+    assert load_pipeline().params("pipeline").stride_for(30.0) == 1
+    p.write_text("[pipeline]\nanalysis_fps = 10.0\nframe_stride = 3\n")
+    with pytest.raises(ConfigError, match="pipeline.analysis_fps: give frame_stride or analysis_fps, not both"):
+        load_pipeline(p)
