@@ -21,13 +21,14 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from analyzer.errors import ConfigError
-from analyzer.records import Intrinsics, PoseSeries
+from analyzer.records import Frame, Intrinsics, PoseSeries
 
 log = logging.getLogger(__name__)
 
@@ -38,6 +39,12 @@ MIN_SHIFT_PX = 3.0  # full-size px: shorter shifts carry no usable direction
 SEARCH_DEG = 30.0
 SEARCH_STEP_DEG = 0.25
 MIN_PAIRS = 20
+# Pairs measured at most (a 72 s video at BASELINE_S; the estimate's scatter grows beyond +-0.5 deg below ~240
+# on the demo sortie), as SEGMENTS runs of consecutive pairs spread over the video, one seek each: the rest of
+# a longer video is not decoded.
+MAX_PAIRS = 240
+SEGMENTS = 12
+SEEK_GAP = 32  # frames: a wanted frame nearer than this ahead is reached by grabbing, not seeking
 BLOCKS = 10  # jackknife blocks
 MAX_SIGMA_DEG = 3.0  # a larger 1-sigma is "not observable": estimate mode leaves the yaw as logged
 NS = 1_000_000_000
@@ -91,23 +98,66 @@ class YawBiasEstimate:
         return out
 
 
-def measure_pairs(frames: Any, frame_times_ns: np.ndarray, baseline_s: float = BASELINE_S) -> ImagePairs:
-    """Phase-correlation shifts between frames ``baseline_s`` apart (every k-th frame of ``frames``, a frame
-    source with ``frames(keep)`` or any iterable of :class:`analyzer.records.Frame`)."""
+def pair_frames(frame_count: int, k: int) -> np.ndarray:
+    """The frame indices to measure, sorted: every ``k``-th frame when that makes at most ``MAX_PAIRS`` pairs,
+    else ``SEGMENTS`` runs of consecutive pairs spread evenly over the video (``MAX_PAIRS`` pairs in all)."""
+    if (frame_count - 1) // k <= MAX_PAIRS:
+        return np.arange(0, frame_count, k)
+    per = -(-MAX_PAIRS // SEGMENTS)  # pairs per run
+    starts = np.round(np.linspace(0, frame_count - 1 - per * k, SEGMENTS)).astype(np.int64)
+    return np.unique((starts[:, None] + k * np.arange(per + 1)[None]).ravel())
+
+
+class _Unmatched(Exception):
+    """A frame reached by seeking whose container time is not one of the video's frame times."""
+
+
+def _seek_frames(source: Any, wanted: np.ndarray, times_ns: np.ndarray) -> Iterator[Frame]:
+    """The ``wanted`` frames of a video file (:class:`analyzer.sources.video.VideoSource`), decoded on one
+    thread (cheaper in CPU than FFmpeg's frame threads), each run of them reached by one seek (a wanted frame
+    less than ``SEEK_GAP`` frames ahead by grabbing, not retrieved in between): the frames between runs are not
+    decoded. Every grabbed frame is identified by its container time (``_Unmatched`` when that is none of
+    ``times_ns``), so an inexact seek costs a pair, never a wrong one. Pixels as the source's own frames."""
     import cv2
 
-    dt = float(np.median(np.diff(frame_times_ns))) / NS if len(frame_times_ns) > 1 else 1.0
-    k = max(1, round(baseline_s / dt)) if dt > 0 else 1
+    from analyzer.sources.video import TIME_MATCH_NS
 
-    def keep(i: int) -> bool:
-        return i % k == 0
+    params = [cv2.CAP_PROP_N_THREADS, 1] + ([cv2.CAP_PROP_CONVERT_RGB, 0] if source.bit_depth == 16 else [])
+    cap = cv2.VideoCapture(str(source.path), cv2.CAP_FFMPEG, params)
+    if not cap.isOpened():
+        raise _Unmatched(f"{source.path}: does not open")
+    position = -1  # index of the last frame grabbed
+    try:
+        for w in wanted.tolist():
+            if w <= position:  # passed (an inexact seek): no frame
+                continue
+            if w - position > SEEK_GAP:
+                cap.set(cv2.CAP_PROP_POS_FRAMES, w)
+            while position < w:
+                if not cap.grab():
+                    return
+                t_ns = round(cap.get(cv2.CAP_PROP_POS_MSEC) * 1e6)
+                position = int(np.searchsorted(times_ns, t_ns - TIME_MATCH_NS))
+                if position >= len(times_ns) or abs(int(times_ns[position]) - t_ns) > TIME_MATCH_NS:
+                    raise _Unmatched(f"{source.path}: a frame at {t_ns} ns after a seek")
+            if position == w:
+                ok, image = cap.retrieve()
+                if not ok:
+                    return
+                if image.ndim == 3:
+                    image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+                yield Frame(w, int(times_ns[w]), image)
+    finally:
+        cap.release()
 
-    stream = frames.frames(keep) if hasattr(frames, "frames") else (f for f in frames if keep(f.index))
+
+def _shifts(stream: Iterable[Frame], k: int) -> ImagePairs:
+    """Phase-correlation shifts between the frames of ``stream`` exactly ``k`` frames apart."""
+    import cv2
+
     rows: list[tuple[int, int, float, float, float]] = []
     previous = window = None
     for frame in stream:
-        if not keep(frame.index):
-            continue
         small = cv2.resize(frame.image.astype(np.float32), None, fx=SCALE, fy=SCALE, interpolation=cv2.INTER_AREA)
         if window is None:
             window = cv2.createHanningWindow(small.shape[::-1], cv2.CV_32F)
@@ -117,6 +167,31 @@ def measure_pairs(frames: Any, frame_times_ns: np.ndarray, baseline_s: float = B
         previous = (frame.index, frame.t_ns, small)
     a = np.array(rows, np.float64).reshape(-1, 5)
     return ImagePairs(a[:, 0].astype(np.int64), a[:, 1].astype(np.int64), a[:, 2:4], a[:, 4])
+
+
+def measure_pairs(frames: Any, frame_times_ns: np.ndarray, baseline_s: float = BASELINE_S) -> ImagePairs:
+    """Phase-correlation shifts between frames ``baseline_s`` apart, at most ``MAX_PAIRS`` of them (the frames
+    of :func:`pair_frames`) from ``frames``: a video file (seeking), a frame source with ``frames(keep)`` or
+    any iterable of :class:`analyzer.records.Frame`."""
+    from analyzer.sources.video import VideoSource
+
+    times = np.asarray(frame_times_ns, np.int64)
+    dt = float(np.median(np.diff(times))) / NS if len(times) > 1 else 1.0
+    k = max(1, round(baseline_s / dt)) if dt > 0 else 1
+    wanted = pair_frames(len(times), k)
+    if isinstance(frames, VideoSource):
+        try:
+            return _shifts(_seek_frames(frames, wanted, times), k)
+        except _Unmatched as exc:  # container times unusable: decode the whole video instead
+            log.debug("yaw bias: no seeking (%s)", exc)
+    chosen = np.zeros(len(times), bool)
+    chosen[wanted] = True
+
+    def keep(i: int) -> bool:
+        return i < len(chosen) and bool(chosen[i])
+
+    stream = frames.frames(keep) if hasattr(frames, "frames") else (f for f in frames if keep(f.index))
+    return _shifts((f for f in stream if keep(f.index)), k)
 
 
 def _heading_rotations(bias_deg: np.ndarray) -> np.ndarray:

@@ -122,3 +122,22 @@ def test_bad_settings_and_a_log_without_yaw_are_refused(missions) -> None:
     no_yaw = PoseSeries.from_columns(log.t_ns, lat_deg=log.lat_deg, lon_deg=log.lon_deg, gimbal_yaw_deg=nan)
     with pytest.raises(ConfigError, match="no yaw to correct"):
         resolve_yaw_bias(no_yaw, _Still(), log.t_ns, cfg, resolve_camera("dji-h20t", 160, 128))
+
+
+def test_a_long_video_is_measured_in_seeked_runs_with_the_frames_of_a_full_pass(missions, monkeypatch) -> None:
+    from analyzer.telemetry import yaw_bias
+
+    clean, _ = missions
+    monkeypatch.setattr(yaw_bias, "MAX_PAIRS", 24)
+    monkeypatch.setattr(yaw_bias, "SEGMENTS", 4)
+    with open_source(clean / "sortie.mp4") as source:
+        times = np.asarray(source.frame_times_ns())
+        wanted = yaw_bias.pair_frames(len(times), 3)  # 10 fps: 0.3 s apart
+        assert len(wanted) == 4 * 7 and np.all(np.diff(wanted)[:6] == 3) and wanted[-1] > len(times) - 4
+        seeked = list(yaw_bias._seek_frames(source, wanted, times))
+        chosen = set(wanted.tolist())
+        full = [f for f in source.frames(lambda i: i in chosen)]
+        assert [f.index for f in seeked] == [f.index for f in full] == wanted.tolist()
+        assert all(a.t_ns == b.t_ns and np.array_equal(a.image, b.image) for a, b in zip(seeked, full))
+        pairs = yaw_bias.measure_pairs(source, times)
+    assert len(pairs.t0_ns) == 24 and np.all(pairs.t1_ns - pairs.t0_ns == times[3] - times[0])
