@@ -44,6 +44,10 @@ PARQUET_FILES = {
 CSV_FILES = {"candidates.csv": "candidates.csv"}
 TYPED_CSV_FILES = {"others.csv": "others.csv"}  # cells converted by their column's schema type
 REQUIRED_FILES = ("run.json",)
+# schema -> (array, discriminating property): the array's items are a oneOf of $defs named by the item's
+# properties.<key> (each alternative's const): an item is checked against its own alternative only (the same
+# verdict as the oneOf, without evaluating every alternative on every item), the others through the oneOf
+DISCRIMINATED = {"coverage": ("features", "kind")}
 
 
 def schema_dir() -> Path:
@@ -70,16 +74,69 @@ def _validator(name: str) -> Any:
     return cls(schema, format_checker=cls.FORMAT_CHECKER)
 
 
-def _where(error: Any) -> str:
-    return "/" + "/".join(str(p) for p in error.absolute_path) if error.absolute_path else "(root)"
+@functools.cache
+def _def_validator(name: str, definition: str) -> Any:
+    """A validator for ``$defs/<definition>`` of schema ``name`` (its other $defs resolvable)."""
+    import jsonschema
+
+    schema = load_schema(name)
+    sub = {"$schema": schema.get("$schema"), "$defs": schema["$defs"], "$ref": f"#/$defs/{definition}"}
+    cls = jsonschema.validators.validator_for(schema)
+    return cls(sub, format_checker=cls.FORMAT_CHECKER)
+
+
+@functools.cache
+def _alternatives(name: str) -> dict[str, str]:
+    """Discriminator value -> ``$defs`` name, for the ``oneOf`` alternatives of a ``DISCRIMINATED`` schema's
+    array items (each alternative's ``properties.<key>`` const)."""
+    array, key = DISCRIMINATED[name]
+    schema = load_schema(name)
+    out = {}
+    for alternative in schema["properties"][array]["items"]["oneOf"]:
+        definition = alternative["$ref"].rpartition("/")[2]
+        out[schema["$defs"][definition]["properties"]["properties"]["properties"][key]["const"]] = definition
+    return out
+
+
+def _discriminated_errors(instance: Any, schema_name: str) -> Iterator[tuple[list[str], str]]:
+    """``(json path, message)`` of ``instance``'s errors where ``DISCRIMINATED`` names the schema: the items
+    after the first of its array each against the ``$defs`` entry their discriminator names."""
+    array, key = DISCRIMINATED[schema_name]
+    items = instance.get(array) if isinstance(instance, dict) else None
+    if not isinstance(items, list) or len(items) < 2:
+        yield from ((list(map(str, e.absolute_path)), e.message) for e in _validator(schema_name).iter_errors(instance))
+        return
+    alternatives = _alternatives(schema_name)
+    head = dict(instance, **{array: items[:1]})  # the collection and its first item as the full schema says
+    rest: list[tuple[int, Any]] = []
+    for error in _validator(schema_name).iter_errors(head):
+        yield list(map(str, error.absolute_path)), error.message
+    for i, item in enumerate(items[1:], start=1):
+        props = item.get("properties") if isinstance(item, dict) else None
+        kind = props.get(key) if isinstance(props, dict) else None
+        if isinstance(kind, str) and kind in alternatives:
+            for error in _def_validator(schema_name, alternatives[kind]).iter_errors(item):
+                yield [array, str(i), *map(str, error.absolute_path)], error.message
+        else:
+            rest.append((i, item))
+    if rest:  # the oneOf's own verdict and message for items no alternative names
+        probe = dict(instance, **{array: items[:1] + [item for _, item in rest]})
+        for error in _validator(schema_name).iter_errors(probe):
+            path = list(map(str, error.absolute_path))
+            if len(path) >= 2 and path[0] == array and path[1] != "0":
+                path[1] = str(rest[int(path[1]) - 1][0])
+                yield path, error.message
 
 
 def validate_instance(instance: Any, schema_name: str, label: str) -> list[str]:
     """Problems of one JSON value against a schema, as ``"<label>: <json pointer>: <message>"``."""
-    validator = _validator(schema_name)
+    if schema_name in DISCRIMINATED:
+        errors = list(_discriminated_errors(instance, schema_name))
+    else:
+        errors = [(list(map(str, e.absolute_path)), e.message) for e in _validator(schema_name).iter_errors(instance)]
     problems = []
-    for error in sorted(validator.iter_errors(instance), key=lambda e: list(map(str, e.absolute_path))):
-        problems.append(f"{label}: {_where(error)}: {error.message}")
+    for path, message in sorted(errors, key=lambda e: e[0]):
+        problems.append(f"{label}: {'/' + '/'.join(path) if path else '(root)'}: {message}")
         if len(problems) >= MAX_PROBLEMS_PER_FILE:
             problems.append(f"{label}: (more problems not shown)")
             break
