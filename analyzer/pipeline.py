@@ -165,9 +165,16 @@ class PreparedVideo:
 
 
 def prepare_video(
-    sortie: Sortie, source: Any, cfg: PipelineConfig, camera_spec: str | None, local: LocalFrame
+    sortie: Sortie,
+    source: Any,
+    cfg: PipelineConfig,
+    camera_spec: str | None,
+    local: LocalFrame,
+    flight_log: tuple[PoseSeries, str] | None = None,
 ) -> PreparedVideo:
-    """Frame times, the flight log interpolated at them, the camera at every frame."""
+    """Frame times, the flight log interpolated at them, the camera at every frame. ``flight_log``: the
+    sortie's log as :func:`flight_log_of` gives it, where the caller has parsed it already (the run's mission
+    frame): parsed per run, never cached across runs (a run's parse warnings are its own)."""
     from analyzer.cameras import resolve_camera
     from analyzer.telemetry.interpolate import coverage_check, poses_at
 
@@ -178,7 +185,7 @@ def prepare_video(
         from analyzer.errors import VideoError
 
         raise VideoError(sortie.video, "no frames")
-    flight_log, log_name = flight_log_of(sortie, source, telemetry_cfg)
+    flight_log, log_name = flight_log if flight_log is not None else flight_log_of(sortie, source, telemetry_cfg)
     if telemetry_cfg.coverage != "skip":  # its message names the log's own sample times and the hold separately
         coverage_check(flight_log, int(frame_times[0]), int(frame_times[-1]), telemetry_cfg, "error")
     spec = camera_spec or cfg.params("camera").preset
@@ -369,13 +376,14 @@ def analyze_video(
     clock: StageClock,
     frame_hook: Callable[[FrameContext, Any], None] | None = None,
     progress: bool = False,
+    flight_log: tuple[PoseSeries, str] | None = None,
 ) -> VideoResult:
     """Run the per-frame stages over one video, streaming rows to ``writers``: prepare -> build stages ->
     frame loop -> stats."""
     from analyzer.sources import open_source
 
     with open_source(sortie.video, cfg.params("source")) as source:
-        prep = prepare_video(sortie, source, cfg, camera_spec, local)
+        prep = prepare_video(sortie, source, cfg, camera_spec, local, flight_log)
         stages = build_stages(cfg, prep.fps)
         writers.telemetry.write_series(prep.name, np.arange(len(prep.frame_times_ns)), prep.poses, prep.camera_enu)
         n_done, skipped = run_frames(source, prep, stages, writers, local, clock, frame_hook, progress)
@@ -408,16 +416,20 @@ def analyze_sortie(
     local: LocalFrame,
     part_dir: Path,
     progress: bool = False,
+    flight_log: tuple[PoseSeries, str] | None = None,
 ) -> VideoPart:
     """The per-video unit of a mission, the same for the serial loop and the parallel workers: one video into
-    its own part tables under ``part_dir`` (:func:`analyzer.report.sink.part_tables`), with its own collector."""
+    its own part tables under ``part_dir`` (:func:`analyzer.report.sink.part_tables`), with its own collector.
+    ``flight_log``: its log, already parsed by the caller (:func:`prepare_video`)."""
     from analyzer.report.sink import part_tables
 
     clock = StageClock()
     collector = reid_collector(cfg)
     hook = None if collector is None else (lambda ctx, st: collector.add(sortie.name, ctx, st))
     with part_tables(part_dir) as writers:
-        result = analyze_video(sortie, cfg, camera_spec, writers, local, clock, frame_hook=hook, progress=progress)
+        result = analyze_video(
+            sortie, cfg, camera_spec, writers, local, clock, frame_hook=hook, progress=progress, flight_log=flight_log
+        )
     return VideoPart(result, clock, collector.descriptors() if collector is not None else None)
 
 

@@ -25,9 +25,17 @@ from analyzer import __version__
 from analyzer.config import PipelineConfig
 from analyzer.geo.local import LocalFrame
 from analyzer.mission import Sortie
-from analyzer.pipeline import StageClock, VideoPart, VideoResult, analyze_sortie, mission_frame
+from analyzer.pipeline import (
+    StageClock,
+    VideoPart,
+    VideoResult,
+    analyze_sortie,
+    flight_log_of,
+    mission_frame,
+    mission_origin,
+)
 from analyzer.rank import FAINT_CLASS_ID, RankParams, build_candidates, faint_tracks, summarize_tracks
-from analyzer.records import Candidate
+from analyzer.records import Candidate, PoseSeries
 from analyzer.report.output_params import OutputParams
 from analyzer.report.sink import ClassOverride, RunSink
 
@@ -83,9 +91,9 @@ def run_mission(
     _check_names(sorties)
     with _collect_warnings() as warnings, OutputDir(out_dir, force=force) as tmp:
         sink = RunSink(tmp)
-        local = mission_frame(sorties[0], cfg)
+        local, first_log = _mission_frame(sorties[0], cfg)
         clock = StageClock()
-        parts = _analyse_videos(sorties, cfg, camera_spec, local, sink, workers, progress)
+        parts = _analyse_videos(sorties, cfg, camera_spec, local, sink, workers, progress, first_log)
         for part in parts:
             for stage, seconds in part.clock.seconds.items():
                 clock.add(stage, seconds)
@@ -119,6 +127,15 @@ def run_mission(
     return run_doc
 
 
+def _mission_frame(sortie: Sortie, cfg: PipelineConfig) -> tuple[LocalFrame, tuple[PoseSeries, str] | None]:
+    """The mission's local frame, and the first sortie's log file as parsed for it (handed to that video's
+    preparation instead of a second parse; None for a log the video carries)."""
+    if sortie.log is None:
+        return mission_frame(sortie, cfg), None
+    first_log = flight_log_of(sortie, None, cfg.params("telemetry"))
+    return LocalFrame(*mission_origin(first_log[0])), first_log
+
+
 def _check_names(sorties: list[Sortie]) -> None:
     names: set[str] = set()
     for sortie in sorties:
@@ -137,15 +154,19 @@ def _analyse_videos(
     sink: RunSink,
     workers: int,
     progress: bool,
+    first_log: tuple[PoseSeries, str] | None = None,
 ) -> list[VideoPart]:
-    """:func:`analyze_sortie` of every sortie, in order: a plain loop, or Dask's map with ``workers`` > 1."""
+    """:func:`analyze_sortie` of every sortie, in order: a plain loop, or Dask's map with ``workers`` > 1.
+    ``first_log``: the first sortie's parsed log (the plain loop uses it; the workers parse their own)."""
     if workers > 1 and len(sorties) > 1:
         from analyzer.parallel import analyze_in_parallel
 
         tasks = [(s, cfg, camera_spec, local, sink.part_dir(k)) for k, s in enumerate(sorties)]
         return analyze_in_parallel(tasks, workers, progress=progress)
     return [
-        analyze_sortie(s, cfg, camera_spec, local, sink.part_dir(k), progress=progress)
+        analyze_sortie(
+            s, cfg, camera_spec, local, sink.part_dir(k), progress=progress, flight_log=first_log if k == 0 else None
+        )
         for k, s in enumerate(sorties)
     ]
 
