@@ -113,6 +113,11 @@ class CameraView:
             out = self.terrain.intersect(self.center_enu, rays, above_ground_m)
             out[:, 2] -= above_ground_m
             return out
+        return self._plane_hits(rays, above_ground_m)
+
+    def _plane_hits(self, rays: np.ndarray, above_ground_m: float) -> np.ndarray:
+        """ENU rays ``(N, 3)`` from the centre -> where they meet the plane ``above_ground_m`` over the flat
+        ground ``(N, 3)`` (up: the ground's), NaN rows where they miss; row by row independent."""
         dz = rays[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             t = (self.ground_up_m + above_ground_m - self.center_enu[2]) / dz
@@ -150,9 +155,17 @@ class CameraView:
     def ground_sample_distance_m(self, px: np.ndarray) -> np.ndarray:
         """Metres on the ground spanned by one pixel at each pixel ``(N, 2)``: sqrt of the pixel's ground area."""
         px = np.asarray(px, np.float64).reshape(-1, 2)
-        g0 = self.pixels_to_ground(px - 0.5)
-        gx = self.pixels_to_ground(px + np.array([0.5, -0.5]))
-        gy = self.pixels_to_ground(px + np.array([-0.5, 0.5]))
+        corners = (px - 0.5, px + np.array([0.5, -0.5]), px + np.array([-0.5, 0.5]))
+        if self.terrain is None:  # the three corner sets undistorted and intersected at once (row by row)
+            n = len(px)
+            cam = normalized_rays(np.concatenate(corners), self.intrinsics)
+            # rotated set by set, each in its own array: BLAS's rounding may depend on the row count/alignment,
+            # and these are the rays pixels_to_ground casts for each set
+            rays = np.concatenate([cam[k * n : (k + 1) * n].copy() @ self.rotation.T for k in range(3)])
+            g = self._plane_hits(rays, 0.0)[:, :2]
+            g0, gx, gy = g[:n], g[n : 2 * n], g[2 * n :]
+        else:  # the terrain march's step count depends on the batch's longest ray: one batch per corner set
+            g0, gx, gy = (self.pixels_to_ground(c) for c in corners)
         ax, ay = gx - g0, gy - g0
         area = np.abs(ax[:, 0] * ay[:, 1] - ax[:, 1] * ay[:, 0])
         return np.sqrt(area)
