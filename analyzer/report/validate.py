@@ -48,6 +48,7 @@ REQUIRED_FILES = ("run.json",)
 # properties.<key> (each alternative's const): an item is checked against its own alternative only (the same
 # verdict as the oneOf, without evaluating every alternative on every item), the others through the oneOf
 DISCRIMINATED = {"coverage": ("features", "kind")}
+MAX_INLINED_REFS = 16  # nested $refs followed when inlining a definition (deeper: a recursive one)
 
 
 def schema_dir() -> Path:
@@ -71,6 +72,10 @@ def _validator(name: str) -> Any:
 
     schema = load_schema(name)
     cls = jsonschema.validators.validator_for(schema)  # the schemas themselves are checked in tests/test_schemas.py
+    try:
+        schema = _inlined(schema, schema.get("$defs", {}))
+    except _Recursive:
+        pass  # resolved by jsonschema as written
     return cls(schema, format_checker=cls.FORMAT_CHECKER)
 
 
@@ -80,9 +85,31 @@ def _def_validator(name: str, definition: str) -> Any:
     import jsonschema
 
     schema = load_schema(name)
-    sub = {"$schema": schema.get("$schema"), "$defs": schema["$defs"], "$ref": f"#/$defs/{definition}"}
+    try:
+        sub = {"$schema": schema.get("$schema"), **_inlined(schema["$defs"][definition], schema["$defs"])}
+    except _Recursive:
+        sub = {"$schema": schema.get("$schema"), "$defs": schema["$defs"], "$ref": f"#/$defs/{definition}"}
     cls = jsonschema.validators.validator_for(schema)
     return cls(sub, format_checker=cls.FORMAT_CHECKER)
+
+
+class _Recursive(Exception):
+    """A schema whose ``$defs`` refer to themselves: not inlined."""
+
+
+def _inlined(node: Any, defs: dict[str, Any], depth: int = 0) -> Any:
+    """``node`` with its local ``{"$ref": "#/$defs/X"}`` replaced by the definitions (resolving a $ref per
+    coordinate is most of jsonschema's time on a GeoJSON file); ``_Recursive`` for a recursive definition."""
+    if isinstance(node, dict):
+        ref = node.get("$ref")
+        if isinstance(ref, str) and ref.startswith("#/$defs/") and len(node) == 1:
+            if depth >= MAX_INLINED_REFS:
+                raise _Recursive(ref)
+            return _inlined(defs[ref.removeprefix("#/$defs/")], defs, depth + 1)
+        return {k: _inlined(v, defs, depth) for k, v in node.items()}
+    if isinstance(node, list):
+        return [_inlined(v, defs, depth) for v in node]
+    return node
 
 
 @functools.cache

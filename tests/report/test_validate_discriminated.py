@@ -68,3 +68,12 @@ def test_a_broken_coverage_file_is_rejected_as_the_oneof_rejects_it(what, tmp_pa
     assert problems and all(p.startswith("coverage.geojson: ") for p in problems), problems
     if what not in ("no coverage feature first", "a wrong name"):
         assert all("/features/" in p for p in problems), problems
+
+
+def test_local_refs_are_inlined_and_a_recursive_definition_is_left_to_jsonschema() -> None:
+    from analyzer.report.validate import _inlined, _Recursive
+
+    defs = {"pos": {"type": "array"}, "ring": {"type": "array", "items": {"$ref": "#/$defs/pos"}}}
+    assert _inlined({"$ref": "#/$defs/ring"}, defs) == {"type": "array", "items": {"type": "array"}}
+    with pytest.raises(_Recursive):
+        _inlined({"$ref": "#/$defs/tree"}, {"tree": {"items": {"$ref": "#/$defs/tree"}}})
