@@ -39,10 +39,10 @@ MIN_SHIFT_PX = 3.0  # full-size px: shorter shifts carry no usable direction
 SEARCH_DEG = 30.0
 SEARCH_STEP_DEG = 0.25
 MIN_PAIRS = 20
-# Pairs measured at most (a 72 s video at BASELINE_S; the estimate's scatter grows beyond +-0.5 deg below ~240
-# on the demo sortie), as SEGMENTS runs of consecutive pairs spread over the video, one seek each: the rest of
-# a longer video is not decoded.
-MAX_PAIRS = 240
+# Pairs measured at most (every pair of a 2-minute video at BASELINE_S; fewer moved the estimate: 240 pairs by
+# 0.1-0.7 deg on the demo and the 120 s benchmark sorties, 96 by up to 2.3 deg), as SEGMENTS runs of
+# consecutive pairs spread over a longer video, one seek each: the rest of it is not decoded.
+MAX_PAIRS = 400
 SEGMENTS = 12
 SEEK_GAP = 32  # frames: a wanted frame nearer than this ahead is reached by grabbing, not seeking
 BLOCKS = 10  # jackknife blocks
