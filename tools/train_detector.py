@@ -450,7 +450,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", type=Path, required=True, help="HIT-UAV root (images/, annotations/)")
     ap.add_argument("--out", type=Path, default=Path("tools/runs/hituav"))
-    ap.add_argument("--onnx", type=Path, default=Path("analyzer/data/models/hituav-centernet.onnx"))
+    ap.add_argument("--onnx", type=Path, default=Path("analyzer/data/models/sar-centernet.onnx"))
     ap.add_argument("--epochs", type=int, default=28)
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--crop", type=int, nargs=2, default=(256, 320), metavar=("H", "W"))
@@ -612,7 +612,8 @@ def main(argv: list[str] | None = None) -> int:
         "stride": str(STRIDE),
         "classes": json.dumps(list(CLASS_NAMES)),
         "input": "image8 gray uint8 levels as float32 (1,1,H,W), H and W multiples of 32; normalisation inside",
-        "trained_on": "HIT-UAV train (Suo et al. 2023, CC BY 4.0) minus a held-out selection subset",
+        "trained_on": "HIT-UAV train (Suo et al. 2023, CC BY 4.0) minus a held-out selection subset"
+        + "".join(f", plus {spec}" for spec in args.extra),
         "seed": str(args.seed),
         "epoch": str(state["epoch"]),
         "train_command": "python tools/train_detector.py " + " ".join(argv if argv is not None else sys.argv[1:]),

@@ -42,7 +42,7 @@ from analyzer.records import Detections
 
 log = logging.getLogger(__name__)
 
-BUILTIN_MODEL = Path(__file__).resolve().parents[1] / "data" / "models" / "hituav-centernet.onnx"
+BUILTIN_MODEL = Path(__file__).resolve().parents[1] / "data" / "models" / "sar-centernet.onnx"
 BUILTIN_CLASS_MAP = {0: 0, 1: 1, 2: 2, 3: 3}  # HIT-UAV Person, Car, Bicycle, OtherVehicle
 FORMATS = ONNX_FORMATS
 PROBE_FRAME_WH = (640, 512)  # frame size used to guess the output format of a dynamic-size model

@@ -26,7 +26,7 @@ from analyzer.evaluation.coco import box_iou, load_annotations
 
 HITUAV_SAMPLES = Path(__file__).resolve().parents[1] / "data" / "hit-uav"
 # The shipped model finds 43 of the 49 persons here at score >= 0.3 (IoU >= 0.2); the bound leaves margin.
-SAMPLE_MIN_PERSON_RECALL = 0.75  # measured 43/49 = 0.88 at score 0.3 (see the README there)
+SAMPLE_MIN_PERSON_RECALL = 0.75  # measured 45/49 = 0.92 at score 0.3 (sar-centernet; 43/49 with the previous model; see the README there)
 SAMPLE_IOU = 0.2
 
 

@@ -105,7 +105,7 @@ def test_resume_without_a_checkpoint_is_refused(td, tmp_path):
 def test_onnx_warm_start_reproduces_the_shipped_model(td):
     ort = pytest.importorskip("onnxruntime")
     pytest.importorskip("onnx")
-    model = Path(__file__).resolve().parents[2] / "analyzer" / "data" / "models" / "hituav-centernet.onnx"
+    model = Path(__file__).resolve().parents[2] / "analyzer" / "data" / "models" / "sar-centernet.onnx"
     net = td.ThermalCenterNet()
     td.load_onnx_weights(net, model)
     image = np.random.default_rng(3).integers(0, 255, (1, 1, 64, 96)).astype(np.float32)
