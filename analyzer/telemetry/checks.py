@@ -31,7 +31,8 @@ def telemetry_report(
 
         notes.append(combined_note(flight_log.meta))
     faults = detect_faults(flight_log)
-    flight_log, yaw = resolve_yaw_bias(flight_log, source, frame_times_ns, cfg, intrinsics)
+    flight_log, yaw, stale = resolve_yaw_bias(flight_log, source, frame_times_ns, cfg, intrinsics)
+    faults = sorted(faults + stale, key=lambda f: f.start_s)
     notes += [fault.note() for fault in faults]
     if yaw is not None:
         notes.append(yaw.note())

@@ -13,7 +13,10 @@
 :func:`analyzer.telemetry.checks.telemetry_report` runs them all for one video (with the second log's
 combination): run.json's per-video ``telemetry`` and its notes.
 
-Not detected yet: a frozen position while only the image moves.
+* ``stale_log``: the image moves (phase correlation between frames 0.3 s apart, measured for the yaw-bias estimate)
+  while the log's poses predict no motion at all, for ``frozen_s`` or longer: the log repeats a stale pose (a
+  frozen SRT) while the aircraft or gimbal moves. Needs the image motion, so only with ``yaw_bias`` not ``"off"``.
+  Reported; frames in the span keep the stale pose.
 """
 
 from __future__ import annotations
@@ -30,11 +33,15 @@ FROZEN_S = 2.0
 FROZEN_CHANGE_M = 1.0  # height change (m) during the span that shows the aircraft moved
 FROZEN_CHANGE_DEG = 5.0  # ... or gimbal yaw change (deg)
 NS = 1_000_000_000
+STALE_IMAGE_SHIFT_PX = 4.0  # measured image motion between a pair's frames that shows the camera moved
+STALE_LOG_SHIFT_PX = 0.5  # ... while the log's poses predict less than this
+STALE_RESPONSE = 0.05  # phase-correlation peaks weaker than this measure nothing (yaw_bias.MIN_RESPONSE)
+STALE_GAP_S = 1.5  # pairs farther apart than this do not make one span
 
 
 @dataclass(frozen=True)
 class TelemetryFault:
-    kind: str  # "gnss_jump" | "frozen_position"
+    kind: str  # "gnss_jump" | "frozen_position" | "stale_log"
     start_s: float
     end_s: float
     detail: str
@@ -93,3 +100,32 @@ def detect_faults(
             )
     return sorted(faults, key=lambda f: f.start_s)
 
+
+
+def stale_log_faults(
+    t0_ns: np.ndarray, t1_ns: np.ndarray, shift_px: np.ndarray, response: np.ndarray, logged_px: np.ndarray,
+    frozen_s: float = FROZEN_S,
+) -> list[TelemetryFault]:
+    """Spans where the measured image shift ``shift_px (N, 2)`` of frame pairs ``(t0, t1)`` is clear while the
+    log's poses predict almost none (``logged_px (N, 2)``): ``stale_log`` faults, pairs in time order."""
+    order = np.argsort(t0_ns, kind="stable")
+    t0, t1 = t0_ns[order] / NS, t1_ns[order] / NS
+    moved = np.hypot(*shift_px[order].T) >= STALE_IMAGE_SHIFT_PX
+    with np.errstate(invalid="ignore"):
+        still = np.hypot(*logged_px[order].T) < STALE_LOG_SHIFT_PX
+    stale = moved & still & (response[order] >= STALE_RESPONSE)
+    faults = []
+    for a, b in _runs(stale):
+        breaks = np.flatnonzero(np.diff(t0[a : b + 1]) > STALE_GAP_S)  # split a run at gaps between pairs
+        for lo, hi in zip(np.r_[a, a + breaks + 1], np.r_[a + breaks, b], strict=True):
+            if t1[hi] - t0[lo] < frozen_s:
+                continue
+            shift = float(np.median(np.hypot(*shift_px[order][lo : hi + 1].T)))
+            faults.append(
+                TelemetryFault(
+                    "stale_log", float(t0[lo]), float(t1[hi]),
+                    f"the image moved {shift:.1f} px per {t1[lo] - t0[lo]:.1f} s while the log's poses did not move",
+                    "flagged; the stale poses are used (geolocation in the span is unreliable)",
+                )
+            )
+    return faults

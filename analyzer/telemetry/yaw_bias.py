@@ -29,6 +29,7 @@ import numpy as np
 
 from analyzer.errors import ConfigError
 from analyzer.records import Frame, Intrinsics, PoseSeries
+from analyzer.telemetry.faults import TelemetryFault, stale_log_faults
 
 log = logging.getLogger(__name__)
 
@@ -222,6 +223,24 @@ def predicted_shifts(
     return shift
 
 
+def logged_shifts(poses0: PoseSeries, poses1: PoseSeries, intrinsics: Intrinsics) -> np.ndarray:
+    """``(N, 2)`` image shift (px) of the frame centre's ground point that the log's own poses predict between
+    each pair's two times (no bias; NaN where a pose is missing or the centre ray misses the ground)."""
+    from analyzer.geo.local import LocalFrame
+    from analyzer.telemetry.offset import rotations_enu_from_cam
+
+    out = np.full((len(poses0.t_ns), 2), np.nan)
+    ok = np.isfinite(poses0.lat_deg) & np.isfinite(poses1.lat_deg)
+    if not ok.any():
+        return out
+    p0, p1 = poses0.select(ok), poses1.select(ok)
+    local = LocalFrame(float(np.median(p0.lat_deg)), float(np.median(p0.lon_deg)))
+    c0, c1 = (local.to_enu(p.lat_deg, p.lon_deg, p.alt_rel_m) for p in (p0, p1))
+    out[ok] = predicted_shifts(rotations_enu_from_cam(p0), rotations_enu_from_cam(p1), c0, c1, intrinsics,
+                               np.zeros(1))[0]
+    return out
+
+
 def _argmin_refined(cost: np.ndarray, grid: np.ndarray) -> np.ndarray:
     """Per row of ``cost`` ``(R, B)``: the grid value of the minimum, refined by a parabola through its
     neighbours."""
@@ -288,27 +307,30 @@ def corrected(log_poses: PoseSeries, bias_deg: float, field: str) -> PoseSeries:
 
 def resolve_yaw_bias(
     flight_log: PoseSeries, source: Any, frame_times_ns: np.ndarray, cfg: Any, intrinsics: Intrinsics
-) -> tuple[PoseSeries, YawBiasEstimate | None]:
-    """``[telemetry] yaw_bias`` for one video: the log to use (corrected where asked) and what was found and
-    done (None with ``"off"``). ``cfg`` is the video's TelemetryParams."""
+) -> tuple[PoseSeries, YawBiasEstimate | None, list[TelemetryFault]]:
+    """``[telemetry] yaw_bias`` for one video: the log to use (corrected where asked), what was found and done
+    (None with ``"off"``), and the spans where the image moved while the log stood still (a stale log,
+    :func:`analyzer.telemetry.faults.stale_log_faults`). ``cfg`` is the video's TelemetryParams."""
     from analyzer.telemetry.interpolate import poses_at
 
     setting = cfg.yaw_bias
     if setting == "off":
-        return flight_log, None
+        return flight_log, None, []
     if not isinstance(setting, str):  # degrees, written by the user: applied as given
         field = yaw_field(flight_log, cfg.gimbal_frame)
         estimate = YawBiasEstimate(float("nan"), float("nan"), 0, False, "given", float(setting), field)
-        return corrected(flight_log, float(setting), field), estimate
+        return corrected(flight_log, float(setting), field), estimate, []
     pairs = measure_pairs(source, frame_times_ns)
     if len(pairs.t0_ns) < MIN_PAIRS:  # a short video: nothing to estimate from
-        return flight_log, YawBiasEstimate(float("nan"), float("nan"), len(pairs.t0_ns), False, setting, 0.0, "")
+        return flight_log, YawBiasEstimate(float("nan"), float("nan"), len(pairs.t0_ns), False, setting, 0.0, ""), []
     plain = dataclasses.replace(cfg, smooth_s=0.0)
     at0 = poses_at(flight_log, pairs.t0_ns, plain, check_gnss=False)
     at1 = poses_at(flight_log, pairs.t1_ns, plain, check_gnss=False)
     bias, sigma, n = estimate_yaw_bias(pairs, at0, at1, intrinsics)
+    stale = stale_log_faults(pairs.t0_ns, pairs.t1_ns, pairs.shift_px, pairs.response,
+                             logged_shifts(at0, at1, intrinsics))
     observable = bool(np.isfinite(sigma) and sigma <= MAX_SIGMA_DEG and abs(bias) < SEARCH_DEG - 1)
     if setting == "estimate" and observable:
         field = yaw_field(flight_log, cfg.gimbal_frame)
-        return corrected(flight_log, bias, field), YawBiasEstimate(bias, sigma, n, True, setting, bias, field)
-    return flight_log, YawBiasEstimate(bias, sigma, n, observable, setting, 0.0, "")
+        return corrected(flight_log, bias, field), YawBiasEstimate(bias, sigma, n, True, setting, bias, field), stale
+    return flight_log, YawBiasEstimate(bias, sigma, n, observable, setting, 0.0, ""), stale

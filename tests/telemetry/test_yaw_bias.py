@@ -49,7 +49,7 @@ def _resolve(mission: Path, setting: object) -> tuple[PoseSeries, PoseSeries, ob
     with open_source(mission / "sortie.mp4") as source:
         intrinsics = resolve_camera("dji-h20t", source.width, source.height)
         times = np.asarray(source.frame_times_ns())
-        used, estimate = resolve_yaw_bias(log, source, times, cfg, intrinsics)
+        used, estimate, _ = resolve_yaw_bias(log, source, times, cfg, intrinsics)
     return log, used, estimate
 
 
@@ -106,7 +106,7 @@ def test_without_image_motion_estimate_leaves_the_yaw_as_logged(missions) -> Non
     cfg = TelemetryParams.from_table({"yaw_bias": "estimate"})
     log = load_flight_log(clean / "sortie.SRT", cfg)
     times = np.arange(60, dtype=np.int64) * 100_000_000
-    used, est = resolve_yaw_bias(log, _Still(), times, cfg, resolve_camera("dji-h20t", 160, 128))
+    used, est, _ = resolve_yaw_bias(log, _Still(), times, cfg, resolve_camera("dji-h20t", 160, 128))
     assert used is log and not est.observable and np.isnan(est.bias_deg)
     assert "not observable" in est.note() and est.applied_deg == 0.0
 
@@ -141,3 +141,37 @@ def test_a_long_video_is_measured_in_seeked_runs_with_the_frames_of_a_full_pass(
         assert all(a.t_ns == b.t_ns and np.array_equal(a.image, b.image) for a, b in zip(seeked, full))
         pairs = yaw_bias.measure_pairs(source, times)
     assert len(pairs.t0_ns) == 24 and np.all(pairs.t1_ns - pairs.t0_ns == times[3] - times[0])
+
+
+def _freeze(text: str, start_s: float, end_s: float) -> str:
+    """The SRT with every cue from start_s to end_s carrying the pose of the first of them (a stale log)."""
+    blocks, frozen = text.split("\n\n"), None
+    for i, block in enumerate(blocks):
+        lines = block.split("\n")
+        if len(lines) < 3:
+            continue
+        h, m, rest = lines[1].split(" --> ")[0].split(":")
+        t = int(h) * 3600 + int(m) * 60 + float(rest.replace(",", "."))
+        if start_s <= t <= end_s:
+            pose = next(k for k, line in enumerate(lines) if line.startswith("[iso"))
+            frozen = frozen or lines[pose]
+            lines[pose] = frozen
+            blocks[i] = "\n".join(lines)
+    return "\n\n".join(blocks)
+
+
+def test_a_stale_log_while_the_image_moves_is_flagged(missions, tmp_path) -> None:
+    clean, _ = missions
+    stale = tmp_path / "stale"
+    stale.mkdir()
+    shutil.copy(clean / "sortie.mp4", stale / "sortie.mp4")
+    (stale / "sortie.SRT").write_text(_freeze((clean / "sortie.SRT").read_text(), 6.0, 13.0))
+    cfg = TelemetryParams.from_table({})
+    for mission, expected in ((clean, 0), (stale, 1)):
+        log = load_flight_log(mission / "sortie.SRT", cfg)
+        with open_source(mission / "sortie.mp4") as source:
+            intrinsics = resolve_camera("dji-h20t", source.width, source.height)
+            _, _, faults = resolve_yaw_bias(log, source, np.asarray(source.frame_times_ns()), cfg, intrinsics)
+        assert [f.kind for f in faults] == ["stale_log"] * expected, (mission.name, faults)
+    (fault,) = faults
+    assert 5.5 <= fault.start_s <= 7.5 and 11.5 <= fault.end_s <= 13.5, fault
