@@ -29,8 +29,6 @@ import numpy as np
 import pandas as pd
 
 from analyzer.geo.geolocate import GeolocationParams, fuse_positions
-from analyzer.geo.local import LocalFrame
-from analyzer.geo.terrain import load_terrain, takeoff_height
 from analyzer.geo.uncertainty import (
     SHARED_COLUMNS,
     ErrorBudget,
@@ -40,51 +38,19 @@ from analyzer.geo.uncertainty import (
     view_columns,
 )
 from analyzer.rank import place_estimate
-from analyzer.records import Intrinsics
-from analyzer.simulate import SimulationParams
-from analyzer.simulate.flight import plan_trajectory
-from analyzer.simulate.layout import build_scene
-from analyzer.simulate.logs import LogErrorModel
-from analyzer.simulate.truth import write_dem
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from geolocation_terrain import _measured_views  # noqa: E402
+from geolocation_terrain import _measured_views, hilly_sortie  # noqa: E402
 
 SET_FIRST_SEED = {"fit": 1, "test": 1001}
 MIN_TRACK_FRAMES = 5  # as [rank] min_located_frames
 
 
-def _params(seed: int, args: argparse.Namespace) -> SimulationParams:
-    return SimulationParams(
-        seed=seed,
-        duration_s=args.duration,
-        altitude_m=args.altitude,
-        terrain_relief_m=args.relief,
-        gnss_sigma_m=args.gnss,
-        attitude_sigma_deg=args.attitude,
-    )
-
-
 def collect(seed: int, args: argparse.Namespace, tmp: Path) -> dict[str, np.ndarray]:
     """Every static person's located frames of one sortie: flat arrays with a ``person`` column."""
-    params = _params(seed, args)
-    streams = [np.random.default_rng(s) for s in np.random.SeedSequence(params.seed).spawn(6)]
-    rng_flight, rng_scene, rng_logs, _, rng_realism, _ = streams
-    intrinsics = Intrinsics.from_hfov(params.width, params.height, params.hfov_deg)
-    local = LocalFrame(params.origin_lat_deg, params.origin_lon_deg)
-    trajectory = plan_trajectory(params, rng_flight)
-    scene = build_scene(params, trajectory, intrinsics, rng_scene, rng_realism)
-    meas_model = LogErrorModel(params, trajectory, rng_logs)
-    t_s = np.arange(0.0, trajectory.end_s, 1.0 / args.rate)
-    truth = trajectory.at(t_s)
-    meas = meas_model.measure(truth, local)
-    dem_path = tmp / f"dem-{seed}.tif"
-    write_dem(dem_path, scene.terrain, scene.ground, params)
-    h0, _ = takeoff_height(meas.alt_msl_m, meas.alt_rel_m, "msl", 0.0)
-    cams = local.to_enu(meas.lat_deg, meas.lon_deg, meas.alt_rel_m)
-    pad = 3 * args.altitude + 50
-    bounds = (cams[:, 0].min() - pad, cams[:, 1].min() - pad, cams[:, 0].max() + pad, cams[:, 1].max() + pad)
-    grid, _ = load_terrain(dem_path, local, bounds, "msl", 0.0, h0)
+    hs = hilly_sortie(seed, args, tmp)
+    params, intrinsics, local, scene, t_s, truth, meas, cams, grid = (
+        hs.params, hs.intrinsics, hs.local, hs.scene, hs.t_s, hs.truth, hs.meas, hs.cams, hs.grid)
     views = _measured_views(meas, local, intrinsics, grid)
     view_cols = np.column_stack(list(view_columns(views).values()))
     rng = np.random.default_rng(1000 + seed)

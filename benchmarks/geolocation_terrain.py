@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import dataclass
+from typing import Any
 import sys
 import tempfile
 import time
@@ -52,8 +54,23 @@ def _measured_views(meas, local, intrinsics, terrain):
     return views
 
 
-def sortie(seed: int, args: argparse.Namespace, tmp: Path) -> list[dict]:
-    """One simulated sortie: per person, the fused errors (DEM, flat) and whether truth is inside the ellipse."""
+@dataclass(frozen=True)
+class HillySortie:
+    """One simulated hilly sortie's scene and logged poses, its DEM read back as the pipeline reads one."""
+
+    params: SimulationParams
+    intrinsics: Intrinsics
+    local: LocalFrame
+    scene: Any
+    t_s: np.ndarray
+    truth: Any
+    meas: Any
+    cams: np.ndarray  # logged camera centres (east, north, up over take-off), m
+    grid: Any
+
+
+def hilly_sortie(seed: int, args: argparse.Namespace, tmp: Path) -> HillySortie:
+    """The sortie of ``seed`` at ``args``' altitude, relief, GNSS and attitude noise, sampled at ``args.rate``."""
     params = SimulationParams(
         seed=seed,
         duration_s=args.duration,
@@ -68,10 +85,9 @@ def sortie(seed: int, args: argparse.Namespace, tmp: Path) -> list[dict]:
     local = LocalFrame(params.origin_lat_deg, params.origin_lon_deg)
     trajectory = plan_trajectory(params, rng_flight)
     scene = build_scene(params, trajectory, intrinsics, rng_scene, rng_realism)
-    errors = LogErrorModel(params, trajectory, rng_logs)
     t_s = np.arange(0.0, trajectory.end_s, 1.0 / args.rate)
     truth = trajectory.at(t_s)
-    meas = errors.measure(truth, local)
+    meas = LogErrorModel(params, trajectory, rng_logs).measure(truth, local)
     dem_path = tmp / f"dem-{seed}.tif"
     write_dem(dem_path, scene.terrain, scene.ground, params)
     h0, _ = takeoff_height(meas.alt_msl_m, meas.alt_rel_m, "msl", 0.0)
@@ -79,6 +95,14 @@ def sortie(seed: int, args: argparse.Namespace, tmp: Path) -> list[dict]:
     pad = 3 * args.altitude + 50
     bounds = (cams[:, 0].min() - pad, cams[:, 1].min() - pad, cams[:, 0].max() + pad, cams[:, 1].max() + pad)
     grid, _ = load_terrain(dem_path, local, bounds, "msl", 0.0, h0)
+    return HillySortie(params, intrinsics, local, scene, t_s, truth, meas, cams, grid)
+
+
+def sortie(seed: int, args: argparse.Namespace, tmp: Path) -> list[dict]:
+    """One simulated sortie: per person, the fused errors (DEM, flat) and whether truth is inside the ellipse."""
+    hs = hilly_sortie(seed, args, tmp)
+    params, intrinsics, local, scene, t_s, truth, meas, cams, grid = (
+        hs.params, hs.intrinsics, hs.local, hs.scene, hs.t_s, hs.truth, hs.meas, hs.cams, hs.grid)
     on_dem = _measured_views(meas, local, intrinsics, grid)
     on_flat = _measured_views(meas, local, intrinsics, None)
     cols = view_columns(on_dem)
