@@ -40,7 +40,7 @@ from analyzer.geo.uncertainty import (
 from analyzer.rank import place_estimate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from geolocation_terrain import _measured_views, hilly_sortie  # noqa: E402
+from geolocation_terrain import _measured_views, add_sortie_arguments, hilly_sortie  # noqa: E402
 
 SET_FIRST_SEED = {"fit": 1, "test": 1001}
 MIN_TRACK_FRAMES = 5  # as [rank] min_located_frames
@@ -188,20 +188,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--set", choices=sorted(SET_FIRST_SEED), default="fit", help="fit: seeds 1..N, test: 1001..")
     ap.add_argument("--seeds", type=int, default=40, help="sorties in the set")
-    ap.add_argument("--relief", type=float, default=30.0, help="terrain relief (m)")
-    ap.add_argument("--altitude", type=float, default=60.0, help="flight height over take-off (m)")
-    ap.add_argument("--gnss", type=float, default=0.1, help="GNSS 1-sigma of the slow error (m)")
-    ap.add_argument("--attitude", type=float, default=0.5, help="attitude 1-sigma of the slow error (deg)")
-    ap.add_argument("--duration", type=float, default=90.0)
-    ap.add_argument("--rate", type=float, default=5.0, help="frames per second located")
-    ap.add_argument("--pixel-sigma", type=float, default=1.0)
-    ap.add_argument("--target-height", type=float, default=0.5)
+    add_sortie_arguments(ap)
     ap.add_argument("--pass-gap", type=float, default=2.0, help="out of view longer than this: a new track (s)")
-    ap.add_argument(
-        "--averaging",
-        action="store_true",
-        help="budget: GNSS and attitude errors decorrelate with the simulator's correlation times (default: constant)",
-    )
     ap.add_argument("--cache", type=Path, default=Path(tempfile.gettempdir()) / "geolocation-calibration")
     ap.add_argument("--json", type=Path, help="write the per-person rows and the summary here")
     args = ap.parse_args(argv)

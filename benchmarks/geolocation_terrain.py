@@ -160,13 +160,12 @@ def sortie(seed: int, args: argparse.Namespace, tmp: Path) -> list[dict]:
     return rows
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=20, help="sorties (seeds 1..N)")
+def add_sortie_arguments(ap: argparse.ArgumentParser) -> None:
+    """The hilly sortie's and the error budget's options (:func:`hilly_sortie`), shared by the calibration study."""
     ap.add_argument("--relief", type=float, default=30.0, help="terrain relief (m)")
     ap.add_argument("--altitude", type=float, default=60.0, help="flight height over take-off (m)")
-    ap.add_argument("--gnss", type=float, default=0.1, help="GNSS 1-sigma (m)")
-    ap.add_argument("--attitude", type=float, default=0.5, help="attitude 1-sigma (deg)")
+    ap.add_argument("--gnss", type=float, default=0.1, help="GNSS 1-sigma of the slow error (m)")
+    ap.add_argument("--attitude", type=float, default=0.5, help="attitude 1-sigma of the slow error (deg)")
     ap.add_argument("--duration", type=float, default=90.0)
     ap.add_argument("--rate", type=float, default=5.0, help="frames per second located")
     ap.add_argument("--pixel-sigma", type=float, default=1.0)
@@ -176,6 +175,12 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="budget: GNSS and attitude errors decorrelate with the simulator's correlation times (default: constant)",
     )
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=20, help="sorties (seeds 1..N)")
+    add_sortie_arguments(ap)
     ap.add_argument("--json", type=Path, help="write the per-person rows and the summary here")
     args = ap.parse_args(argv)
     started = time.perf_counter()
