@@ -226,19 +226,22 @@ def predicted_shifts(
 def logged_shifts(poses0: PoseSeries, poses1: PoseSeries, intrinsics: Intrinsics) -> np.ndarray:
     """``(N, 2)`` image shift (px) of the frame centre's ground point that the log's own poses predict between
     each pair's two times (no bias; NaN where a pose is missing or the centre ray misses the ground)."""
-    from analyzer.geo.local import LocalFrame
-    from analyzer.telemetry.offset import rotations_enu_from_cam
-
     out = np.full((len(poses0.t_ns), 2), np.nan)
     ok = np.isfinite(poses0.lat_deg) & np.isfinite(poses1.lat_deg)
     if not ok.any():
         return out
-    p0, p1 = poses0.select(ok), poses1.select(ok)
+    out[ok] = predicted_shifts(*_pair_cameras(poses0.select(ok), poses1.select(ok)), intrinsics, np.zeros(1))[0]
+    return out
+
+
+def _pair_cameras(p0: PoseSeries, p1: PoseSeries) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Camera-to-ENU rotations and camera centres (local ENU about the pairs' median position) at both times."""
+    from analyzer.geo.local import LocalFrame
+    from analyzer.telemetry.offset import rotations_enu_from_cam
+
     local = LocalFrame(float(np.median(p0.lat_deg)), float(np.median(p0.lon_deg)))
     c0, c1 = (local.to_enu(p.lat_deg, p.lon_deg, p.alt_rel_m) for p in (p0, p1))
-    out[ok] = predicted_shifts(rotations_enu_from_cam(p0), rotations_enu_from_cam(p1), c0, c1, intrinsics,
-                               np.zeros(1))[0]
-    return out
+    return rotations_enu_from_cam(p0), rotations_enu_from_cam(p1), c0, c1
 
 
 def _argmin_refined(cost: np.ndarray, grid: np.ndarray) -> np.ndarray:
@@ -258,18 +261,12 @@ def estimate_yaw_bias(
 ) -> tuple[float, float, int]:
     """``(bias_deg, sigma_deg, pairs used)`` from measured ``pairs`` and the log's poses at their two times
     (already on the video clock; NaN, NaN when fewer than ``MIN_PAIRS`` pairs are usable)."""
-    from analyzer.geo.local import LocalFrame
-    from analyzer.telemetry.offset import rotations_enu_from_cam
-
     ok = np.isfinite(poses0.lat_deg) & np.isfinite(poses1.lat_deg) & (pairs.response >= MIN_RESPONSE)
     ok &= np.hypot(*pairs.shift_px.T) >= MIN_SHIFT_PX
     if ok.sum() < MIN_PAIRS:
         return float("nan"), float("nan"), int(ok.sum())
-    p0, p1 = poses0.select(ok), poses1.select(ok)
-    local = LocalFrame(float(np.median(p0.lat_deg)), float(np.median(p0.lon_deg)))
-    c0, c1 = (local.to_enu(p.lat_deg, p.lon_deg, p.alt_rel_m) for p in (p0, p1))
     grid = np.arange(-SEARCH_DEG, SEARCH_DEG + SEARCH_STEP_DEG / 2, SEARCH_STEP_DEG)
-    pred = predicted_shifts(rotations_enu_from_cam(p0), rotations_enu_from_cam(p1), c0, c1, intrinsics, grid)
+    pred = predicted_shifts(*_pair_cameras(poses0.select(ok), poses1.select(ok)), intrinsics, grid)
     meas = pairs.shift_px[ok]
     norm_p = np.linalg.norm(pred, axis=-1)
     cos = np.einsum("bnk,nk->bn", pred, meas) / (norm_p * np.linalg.norm(meas, axis=1)[None])
