@@ -10,7 +10,7 @@ import jsonschema
 import pytest
 
 from analyzer.config import load_pipeline, load_schema, validate_tables
-from analyzer.detect._params import DETECTOR_PARAMS, CascadeParams, FusionParams, HotspotParams
+from analyzer.detect._params import DETECTOR_PARAMS, CascadeParams, FusionParams, HotspotParams, HybridParams
 from analyzer.errors import ConfigError
 from analyzer.params import Params, bounds_of, field_types, json_schema, param
 from analyzer.pipeline_schema import pipeline_schema, stage_params
@@ -89,6 +89,8 @@ def test_reader_and_schema_refuse_the_same_out_of_bounds_values(table, cls, name
             instance["detectors"] = [{"type": "hotspot"}, {"type": "hotspot"}]
         if cls is CascadeParams:
             instance.update(proposer={"type": "hotspot"}, confirmer={"type": "hotspot"})
+        if cls is HybridParams:
+            instance.update(proposer={"type": "hotspot"}, scorer={"type": "onnx"})
         holder = {"detect": instance}
     else:
         key, holder = table, {table: {name: bad}}

@@ -44,7 +44,7 @@ def test_a_lazy_entry_whose_import_fails_stays_registered() -> None:
 
 
 def test_families_and_their_typed_builders() -> None:
-    assert set(DETECTORS.names()) == {"hotspot", "haar", "hog", "onnx", "fusion", "cascade"}
+    assert set(DETECTORS.names()) == {"hotspot", "haar", "hog", "onnx", "fusion", "cascade", "hybrid"}
     assert set(COMPENSATORS.names()) == set(CMC_NAMES)
     assert set(DESCRIPTORS.names()) == {"stats", "hog", "centrist", "onnx"}
     assert set(SOURCES.names()) == {"bag", "images", "stills", "video"}

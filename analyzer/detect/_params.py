@@ -197,8 +197,42 @@ class CascadeParams(DetectorParams):
         return {**super().to_table(), "proposer": self.proposer.to_table(), "confirmer": self.confirmer.to_table()}
 
 
+@dataclass(frozen=True)
+class HybridParams(DetectorParams):
+    """``type = "hybrid"``: every proposal of a high-recall detector, scored with a learned model's evidence at
+    its place, plus the model's own detections that no proposal covers (``analyzer.detect.fusion``)."""
+
+    type: ClassVar[str] = "hybrid"
+    proposer: DetectorParams = param(doc="a detector table: the high-recall stage (hot spots)")
+    scorer: DetectorParams = param(doc="an onnx detector table: its evidence scores the proposals")
+    proposer_weight: float = param(0.5, lo=0.0, hi=1.0, doc="score = w x proposal + (1 - w) x model evidence")
+    evidence_floor: float = param(0.02, lo=0.0, lo_open=True, hi=1.0, doc="model boxes scoring less: no evidence")
+    evidence_grow: float = param(0.5, lo=0.0, hi=4.0, doc="proposal grown by this x its size when matching")
+    model_only: bool = param(True, doc="keep the model's detections (>= its score_threshold) no proposal covers")
+    dedup_iou: float = param(0.7, lo=0.0, hi=1.0)
+
+    @classmethod
+    def prepare(cls, table: dict[str, Any], key: str) -> dict[str, Any]:
+        out = dict(table)
+        for name in ("proposer", "scorer"):
+            value = table.get(name)
+            if not isinstance(value, dict):
+                raise ConfigError(f"{key}.{name}", "must be a table" if name in table else "missing (a detector table)")
+            out[name] = parse_detector(value, f"{key}.{name}")
+        if out["scorer"].type != "onnx":
+            raise ConfigError(f"{key}.scorer.type", f"must be \"onnx\" (a learned model), got {out['scorer'].type!r}")
+        floor = out.get("evidence_floor", 0.02)
+        if isinstance(floor, (int, float)) and floor > out["scorer"].score_threshold:
+            raise ConfigError(f"{key}.evidence_floor", "must not exceed the scorer's score_threshold")
+        return out
+
+    def to_table(self) -> dict[str, Any]:
+        return {**super().to_table(), "proposer": self.proposer.to_table(), "scorer": self.scorer.to_table()}
+
+
 DETECTOR_PARAMS: dict[str, type[DetectorParams]] = {
-    cls.type: cls for cls in (HotspotParams, HaarParams, HogParams, OnnxParams, FusionParams, CascadeParams)
+    cls.type: cls
+    for cls in (HotspotParams, HaarParams, HogParams, OnnxParams, FusionParams, CascadeParams, HybridParams)
 }
 
 

@@ -1,4 +1,5 @@
-"""Combining detectors: ``fusion`` (ThermalTrack's overlap rule), ``cascade`` (cheap proposer, confirmer).
+"""Combining detectors: ``fusion`` (ThermalTrack's overlap rule), ``cascade`` (cheap proposer, confirmer),
+``hybrid`` (high-recall proposals scored by a learned model's evidence).
 
 Fusion: every member detector runs on the frame; detections of the same class overlapping with IoU > ``iou``
 defer to the one of higher confidence (greedy, best first); everything else is kept.
@@ -9,6 +10,14 @@ survives when a confirmer detection of the same class overlaps it with IoU >= ``
 its score becomes ``proposer_weight * proposal + (1 - proposer_weight) * confirmer`` with the best-overlapping
 confirmer detection, its box the proposal's or the confirmer's (``box_from``). Survivors overlapping with
 IoU > ``dedup_iou`` defer to the higher score (two fragments confirmed by one body keep one box).
+
+Hybrid: the ``proposer`` (hot spots) and the ``scorer`` (an ONNX model) run on every frame. Every proposal is
+kept, scored ``proposer_weight * proposal + (1 - proposer_weight) * evidence``, where ``evidence`` is the best
+model score (>= ``evidence_floor``, before NMS, same class) among model boxes whose centre lies in the proposal
+grown by ``evidence_grow`` x its size on each side, or that contain the proposal's centre; 0 when none. A
+warm blob the model does not see as a body keeps its proposal score (recall), one it does see rises (ranking).
+With ``model_only`` the model's own detections (>= its ``score_threshold``, after its NMS) that no proposal
+covers are kept too, scored by the same rule with proposal 0. Overlaps > ``dedup_iou`` defer to the higher score.
 
 Measured on HIT-UAV val (persons, AP at IoU 0.2, the shipped ONNX model): onnx alone 0.73; fusion with the
 hot-spot detector 0.62 (``iou`` 0.7) / 0.65 (0.3): hot-spot boxes are tighter than the model's, so they
@@ -25,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from analyzer.boxes import box_iou  # noqa: F401  (re-exported: fusion.box_iou)
-from analyzer.detect._params import CascadeParams, DetectorParams, FusionParams
+from analyzer.detect._params import CascadeParams, DetectorParams, FusionParams, HybridParams
 from analyzer.detect.base import Detector, FrameContext
 from analyzer.records import Detections
 
@@ -122,6 +131,52 @@ class CascadeDetector:
         return suppress_overlaps(fused, self.dedup_iou)
 
 
+class HybridDetector:
+    """Every proposal, scored with the model's evidence at its place; plus the model's uncovered detections."""
+
+    def __init__(self, proposer: Detector, scorer: Any, params: HybridParams) -> None:
+        self.proposer, self.scorer = proposer, scorer
+        self.weight = params.proposer_weight
+        self.floor = params.evidence_floor
+        self.grow = params.evidence_grow
+        self.model_only = params.model_only
+        self.dedup_iou = params.dedup_iou
+        self.name = f"hybrid({proposer.name}+{scorer.name})"
+
+    def detect(self, ctx: FrameContext) -> Detections:
+        proposals = self.proposer.detect(ctx)
+        m_xyxy, m_score, m_class = self.scorer.raw_detections(ctx.image8, self.floor)
+        covers = self.coverage(proposals, m_xyxy, m_class)
+        evidence = np.where(covers, m_score[:, None], 0.0).max(axis=0, initial=0.0)
+        w = self.weight
+        scored = Detections.build(
+            proposals.xyxy,
+            np.clip(w * proposals.score + (1.0 - w) * evidence, 0.0, 1.0),
+            proposals.class_id,
+            proposals.contrast,
+        )
+        if not self.model_only:
+            return scored
+        own = self.scorer.detect_from(ctx.image8, m_xyxy, m_score, m_class)
+        if len(own):
+            uncovered = ~self.coverage(proposals, own.xyxy, own.class_id).any(axis=1)
+            own = own[uncovered]
+            own = Detections.build(own.xyxy, (1.0 - w) * own.score, own.class_id, own.contrast)
+        return suppress_overlaps(Detections.concatenate([scored, own]), self.dedup_iou)
+
+    def coverage(self, proposals: Detections, xyxy: np.ndarray, class_id: np.ndarray) -> np.ndarray:
+        """``(N_model, M_proposals)``: model box ``i`` is evidence for proposal ``j`` (same class, centre in the
+        grown proposal, or the proposal's centre in the model box)."""
+        if len(proposals) == 0 or len(xyxy) == 0:
+            return np.zeros((len(xyxy), len(proposals)), bool)
+        p = proposals.xyxy.astype(np.float64)
+        size = np.stack([p[:, 2] - p[:, 0], p[:, 3] - p[:, 1]], 1) * self.grow
+        grown = p + np.concatenate([-size, size], 1)
+        centres = np.stack([(xyxy[:, 0] + xyxy[:, 2]) / 2, (xyxy[:, 1] + xyxy[:, 3]) / 2], 1)
+        match = centers_inside(centres, grown) | centers_inside(proposals.centers_px, xyxy).T
+        return match & (class_id[:, None] == proposals.class_id[None, :])
+
+
 def _build_member(params: DetectorParams, key: str) -> Detector:
     from analyzer.detect.registry import DETECTORS  # the registry imports this module lazily
 
@@ -147,3 +202,9 @@ def build_cascade(params: CascadeParams | dict[str, Any] | None, key: str = "det
         box_from=p.box_from,
         dedup_iou=p.dedup_iou,
     )
+
+
+def build_hybrid(params: HybridParams | dict[str, Any] | None, key: str = "detect") -> HybridDetector:
+    """From the parsed ``type = "hybrid"`` parameters (or the table, parsed here; keys: :class:`HybridParams`)."""
+    p = params if isinstance(params, HybridParams) else HybridParams.from_table(params, key)
+    return HybridDetector(_build_member(p.proposer, f"{key}.proposer"), _build_member(p.scorer, f"{key}.scorer"), p)

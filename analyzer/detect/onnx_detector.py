@@ -174,25 +174,38 @@ class OnnxDetector:
             raise ModelError(f"{self.model_path}: inference failed: {exc}") from exc
 
     def detect(self, ctx: FrameContext) -> Detections:
-        image8 = ctx.image8
-        if image8.ndim != 2 or image8.dtype != np.uint8:
-            raise ModelError(f"{self.name}: expects a (H, W) uint8 image8, got {image8.shape} {image8.dtype}")
-        tensor, scale = self.letterbox(image8)
-        outputs = self.raw_outputs(tensor)
-        xyxy, score, cls = decode_outputs(outputs, self.format, tensor.shape[2:], self.strides, self.score_threshold)
-        h, w = image8.shape
-        xyxy = np.clip(xyxy / scale, 0, [w, h, w, h]).astype(np.float32)
-        keep = (xyxy[:, 2] > xyxy[:, 0]) & (xyxy[:, 3] > xyxy[:, 1])
-        if self.class_map is not None:
-            mapped = np.array([self.class_map.get(int(c), -1) for c in cls], np.int64)
-        else:
-            mapped = cls.astype(np.int64)
-        keep &= mapped >= 0
-        xyxy, score, mapped = xyxy[keep], score[keep], mapped[keep]
+        return self.detect_from(ctx.image8, *self.raw_detections(ctx.image8, self.score_threshold))
+
+    def detect_from(self, image8: np.ndarray, xyxy: np.ndarray, score: np.ndarray, mapped: np.ndarray) -> Detections:
+        """This detector's output from its :meth:`raw_detections` (at any threshold up to its own): the boxes
+        scoring >= ``score_threshold``, class-aware NMS, the best ``max_detections``, ring contrast."""
+        sel = score >= self.score_threshold
+        xyxy, score, mapped = xyxy[sel], score[sel], mapped[sel]
         order = nms_class_aware(xyxy, score, mapped, self.nms_iou)[: self.max_detections]
         xyxy, score, mapped = xyxy[order], score[order], mapped[order]
         contrast = box_ring_contrast(image8, xyxy) if self.measure_contrast else None
         return Detections.build(xyxy, score, mapped, contrast)
+
+    def raw_detections(self, image8: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The model's boxes scoring >= ``threshold`` before NMS: ``xyxy (N, 4)`` in frame px (clipped),
+        ``score (N,)``, pipeline class id ``(N,)``; classes outside ``class_map`` dropped."""
+        if image8.ndim != 2 or image8.dtype != np.uint8:
+            raise ModelError(f"{self.name}: expects a (H, W) uint8 image8, got {image8.shape} {image8.dtype}")
+        tensor, scale = self.letterbox(image8)
+        outputs = self.raw_outputs(tensor)
+        xyxy, score, cls = decode_outputs(outputs, self.format, tensor.shape[2:], self.strides, threshold)
+        h, w = image8.shape
+        xyxy = np.clip(xyxy / scale, 0, [w, h, w, h]).astype(np.float32)
+        keep = (xyxy[:, 2] > xyxy[:, 0]) & (xyxy[:, 3] > xyxy[:, 1])
+        mapped = cls.astype(np.int64)
+        if self.class_map is not None:
+            lut = np.full(int(mapped.max(initial=0)) + 1, -1, np.int64)
+            for index, class_id in self.class_map.items():
+                if index < len(lut):
+                    lut[index] = class_id
+            mapped = lut[mapped]
+        keep &= mapped >= 0
+        return xyxy[keep], score[keep], mapped[keep]
 
 
 # ----------------------------------------------------------------------------------------- decoders

@@ -23,6 +23,7 @@ DETECTORS.register_lazy("hog", "analyzer.detect.hog:build")
 DETECTORS.register_lazy("onnx", "analyzer.detect.onnx_detector:build")
 DETECTORS.register_lazy("fusion", "analyzer.detect.fusion:build_fusion")
 DETECTORS.register_lazy("cascade", "analyzer.detect.fusion:build_cascade")
+DETECTORS.register_lazy("hybrid", "analyzer.detect.fusion:build_hybrid")
 
 
 def build_detector(params: Any, key: str = "detect") -> Detector:

@@ -122,3 +122,74 @@ def test_cascade_builder_and_errors() -> None:
         build_cascade(
             {"proposer": {"type": "hotspot", "k_sigma": -1}, "confirmer": {"type": "hog"}}, "detect"
         )
+
+
+class FixedModel(Fixed):
+    """A scorer: fixed raw model boxes; its own detections are those >= its threshold (no NMS needed here)."""
+
+    def __init__(self, xyxy, score, class_id=None, threshold: float = 0.3) -> None:
+        super().__init__("cnn", xyxy, score, class_id)
+        self.threshold = threshold
+        self.floors: list[float] = []
+
+    def raw_detections(self, image8, threshold):
+        self.floors.append(threshold)
+        keep = self.det.score >= threshold
+        return self.det.xyxy[keep], self.det.score[keep], self.det.class_id[keep]
+
+    def detect_from(self, image8, xyxy, score, class_id):
+        keep = score >= self.threshold
+        return Detections.build(xyxy[keep], score[keep], class_id[keep])
+
+
+def hybrid(proposer, scorer, **table):
+    from analyzer.detect._params import HybridParams
+    from analyzer.detect.fusion import HybridDetector
+
+    params = HybridParams.from_table({"proposer": {"type": "hotspot"}, "scorer": {"type": "onnx"}, **table}, "detect")
+    return HybridDetector(proposer, scorer, params)
+
+
+def test_hybrid_keeps_every_proposal_and_scores_it_with_the_models_evidence() -> None:
+    proposals = Fixed("hot", [[10, 10, 20, 20], [40, 40, 46, 46], [0, 50, 6, 56]], [0.4, 0.6, 0.5])
+    # A body box around the first proposal (0.8); a weak box whose centre lies just outside the second one but
+    # inside it grown by half its size (0.1); a car box over the third (other class: no evidence); a faint box
+    # below the floor.
+    model = FixedModel(
+        [[8, 6, 22, 24], [45, 45, 51, 51], [0, 48, 8, 58], [30, 0, 34, 4]], [0.8, 0.1, 0.9, 0.01], [0, 0, 1, 0]
+    )
+    det = hybrid(proposals, model, proposer_weight=0.5, model_only=False).detect(CTX)
+    assert model.floors == [0.02]
+    np.testing.assert_allclose(det.xyxy, proposals.det.xyxy)  # every proposal, its own box
+    np.testing.assert_allclose(det.score, [0.5 * 0.4 + 0.5 * 0.8, 0.5 * 0.6 + 0.5 * 0.1, 0.5 * 0.5], rtol=1e-6)
+
+
+def test_hybrid_adds_the_models_uncovered_detections_with_proposal_zero() -> None:
+    proposals = Fixed("hot", [[10, 10, 20, 20]], [0.4])
+    model = FixedModel([[8, 6, 22, 24], [40, 40, 52, 60], [0, 40, 10, 50]], [0.8, 0.7, 0.2])
+    det = hybrid(proposals, model, proposer_weight=0.25).detect(CTX)
+    # the covered body box is folded into the proposal; the uncovered one is kept at (1 - w) x 0.7; the weak
+    # one is under the model's own threshold
+    assert len(det) == 2
+    np.testing.assert_allclose(sorted(det.score), sorted([0.25 * 0.4 + 0.75 * 0.8, 0.75 * 0.7]), rtol=1e-6)
+    np.testing.assert_allclose(det.xyxy[np.argmax(det.xyxy[:, 0])], [40, 40, 52, 60])
+    empty = hybrid(Fixed("hot", np.zeros((0, 4)), []), model, proposer_weight=0.25).detect(CTX)
+    assert len(empty) == 2  # no proposals: the model's own detections still count
+
+
+def test_hybrid_builder_and_errors() -> None:
+    with pytest.raises(ConfigError, match="detect.scorer.type"):
+        build_detector({"type": "hybrid", "proposer": {"type": "hotspot"}, "scorer": {"type": "hog"}})
+    with pytest.raises(ConfigError, match="detect.scorer"):
+        build_detector({"type": "hybrid", "proposer": {"type": "hotspot"}})
+    with pytest.raises(ConfigError, match="detect.evidence_floor"):
+        build_detector(
+            {"type": "hybrid", "proposer": {"type": "hotspot"}, "evidence_floor": 0.5,
+             "scorer": {"type": "onnx", "score_threshold": 0.3}}
+        )
+    det = build_detector({"type": "hybrid", "proposer": {"type": "hotspot"}, "scorer": {"type": "onnx"}})
+    assert det.name == "hybrid(hotspot+onnx:sar-centernet.onnx)"
+    image = np.full((128, 160), 60, np.uint8)
+    image[60:72, 80:86] = 200  # a warm blob: a proposal whatever the model makes of it
+    out = det.detect(FrameContext(0, 0, image, image))
+    assert len(out) >= 1 and ((out.xyxy[:, 0] <= 80) & (out.xyxy[:, 2] >= 86)).any()
