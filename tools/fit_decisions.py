@@ -18,7 +18,9 @@ duplicates. The chosen value is the one of most utility, ``persons found - false
 ``--false-cost`` (default 0.1: a ground team checking ten false places costs as much as one missed person; state
 yours). A hard bound (``--max-false-per-min``) alone picks absurd points where warm clutter is as warm as the
 persons (on the fit set: 3 of 51 persons within 1 false/min), so it is only reported beside the choice.
-Prints a table and the choice; ``--json`` writes both.
+Prints a table and the choice; ``--json`` writes both. Beside them, the quality of the ranked list itself (average
+precision of the candidate order, persons in the first 10), which no gate changes: it compares detectors'
+evidence as a ranking.
 """
 
 from __future__ import annotations
@@ -98,6 +100,31 @@ def sweep(sorties: list[tuple[pd.DataFrame, int, float]]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def ranked_list_quality(sorties: list[tuple[pd.DataFrame, int, float]], top: int = 10) -> dict:
+    """How well the candidate *order* serves a ground team reading the list from the top, with no gate: per
+    sortie, candidates in rank order, each a hit when it lies within 5 m of a person not yet found (nearest
+    first); average precision over the persons in view (misses count as 0) and the persons found in the first
+    ``top``, pooled over the sorties (AP: mean over sorties)."""
+    aps, in_top, persons = [], 0, 0
+    for cands, n, _ in sorties:
+        persons += n
+        if n == 0:
+            continue
+        ordered = cands.sort_values("rank")
+        found: set[int] = set()
+        precisions = []
+        for k, dist in enumerate(ordered["dist"], start=1):
+            d = np.asarray(dist, float)
+            d[list(found)] = np.inf
+            if len(d) and d.min() <= MATCH_RADIUS_M:
+                found.add(int(d.argmin()))
+                precisions.append(len(found) / k)
+                in_top += int(k <= top)
+        aps.append(sum(precisions) / n)
+    return {"mean_ap": round(float(np.mean(aps)), 4) if aps else None, f"found_in_top_{top}": in_top,
+            "persons": persons}
+
+
 def choose(table: pd.DataFrame, max_false_per_min: float, false_cost: float, minutes: float) -> dict:
     """The value of most utility (persons found - ``false_cost`` x false candidates); beside it, for reference,
     the most persons any value finds within ``max_false_per_min``."""
@@ -125,9 +152,11 @@ def main(argv: list[str] | None = None) -> int:
     table = sweep(sorties)
     best = choose(table, args.max_false_per_min, args.false_cost, sum(m for _, _, m in sorties))
     print(table.to_string(index=False))
-    print(f"\n{len(sorties)} fit sorties; chosen: {best}")
+    ranking = ranked_list_quality(sorties)
+    print(f"\n{len(sorties)} fit sorties; chosen: {best}\nranked list, no gate: {ranking}")
     if args.json:
-        args.json.write_text(json.dumps({"sweep": table.to_dict("records"), "chosen": best}, indent=1) + "\n")
+        out = {"sweep": table.to_dict("records"), "chosen": best, "ranking": ranking}
+        args.json.write_text(json.dumps(out, indent=1) + "\n")
     return 0
 
 

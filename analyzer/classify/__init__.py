@@ -20,7 +20,8 @@ little motion to measure); re-identification pools a person's (or an animal's) t
 once per individual on all of its tracks, and a short fragment follows its individual.
 
 The model was fitted on tracks of the hot-spot detector (its box sizes); with another detector the stage classifies
-nothing and says so in run.json's warnings. Views outside the fitted slant ranges and depressions (the model's
+nothing and says so in run.json's warnings. The ``hybrid`` detector counts as its proposer (hot spots): its boxes
+are the proposals', and the model's own boxes only where no proposal is. Views outside the fitted slant ranges and depressions (the model's
 ``domain``) are not classified either.
 
 Class ids: 0 person, 1 car, 2 bicycle, 3 other vehicle (the learned detector's classes), 10 warm non-person
@@ -242,6 +243,8 @@ def run_stage(
     models = params.load(base_dir)
     if isinstance(detect, dict):
         detect = parse_detector(detect)
+    if detect.type == "hybrid":  # its boxes are the hot-spot proposals' (the model's own only where none is)
+        detect = detect.proposer
     detector = detect.type
     if detector != MODEL_DETECTOR:
         log.warning(
