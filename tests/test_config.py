@@ -18,7 +18,7 @@ def test_user_table_replaces_default_table_whole(tmp_path):
     cfg = load_pipeline(p)
     assert cfg.name == "mine"
     assert cfg.tables["rank"] == {"pad_s": 5.0}
-    assert cfg.tables["detect"]["type"] == "hotspot"  # untouched tables come from sar-default
+    assert cfg.tables["detect"]["type"] == "hybrid"  # untouched tables come from sar-default
 
 
 def test_unknown_table_and_key_are_refused_with_the_key(tmp_path):
@@ -58,7 +58,8 @@ def test_analysis_fps_sets_each_video_s_stride(tmp_path):
     p.write_text("[pipeline]\nanalysis_fps = 10.0\n")
     params = load_pipeline(p).params("pipeline")
     assert [params.stride_for(fps) for fps in (30.0, 29.97, 25.0, 10.0, 8.0, None)] == [3, 3, 2, 1, 1, 1]
-    assert load_pipeline().params("pipeline").stride_for(30.0) == 1
+    assert load_pipeline().params("pipeline").stride_for(30.0) == 3  # sar-default analyses ~10 frames/s
+    assert load_pipeline("sar-hotspot").params("pipeline").stride_for(30.0) == 1
     p.write_text("[pipeline]\nanalysis_fps = 10.0\nframe_stride = 3\n")
     with pytest.raises(ConfigError, match="pipeline.analysis_fps: give frame_stride or analysis_fps, not both"):
         load_pipeline(p)

@@ -4,9 +4,10 @@ Three short sorties of the calibrated simulator at fixed seeds, unlike the demo:
 texture (x1.25) and person contrast (persons at their local ground level plus a measured contrast, not "always
 the hottest"), AGC jumps, motion blur, NUC drift, each at its own altitude, view and HFOV; warm clutter at the
 demo's warmth. The test fails when sar-default finds fewer than MIN_RECALL of the persons in view for at least
-2 s (within 5 m), pooled over the three. Measured 2026-12-17: 11/14 (0.79) with today's default; 7/14 (0.50) with
-the previous one (the scene-peak rule and the evidence gate at 0.6), which this test fails. Issue 9's target is
-0.9: not reached yet, so the bound guards what is measured, not the target. The benchmark behind it, with a
+2 s (within 5 m), pooled over the three. Measured 2026-12-17 (late evening): 12/14 (0.86) with today's default (the
+hybrid: hot spots scored by the learned model); 11/14 (0.79) with the hot spots alone (sar-hotspot, the previous
+default), 7/14 (0.50) with the learned model alone (sar-learned) and with sar-strict, all of which this test fails.
+Issue 9's target is 0.9: not reached yet, so the bound guards what is measured, not the target. The benchmark behind it, with a
 fit/test split and dense warm clutter: benchmarks/generalization.py (docs/generalization.md).
 """
 
@@ -44,7 +45,7 @@ SORTIES = [  # (seed, altitude m, gimbal pitch range, HFOV deg)
     (302, 55.0, (-75.0, -60.0), 35.0),
     (303, 70.0, (-90.0, -75.0), 45.0),
 ]
-MIN_RECALL = 0.75  # measured 11/14; the previous default's 7/14 fails (issue 9's target 0.9 is not reached)
+MIN_RECALL = 0.8  # measured 12/14; the hot spots' 11/14 fails (issue 9's target 0.9 is not reached)
 
 
 @pytest.fixture(scope="module")

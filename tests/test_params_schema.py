@@ -121,7 +121,8 @@ def test_unknown_keys_are_refused_by_the_schema_of_every_strict_table(table, val
 def test_pipeline_parses_every_table_once_and_gives_the_objects() -> None:
     cfg = load_pipeline(None)
     assert isinstance(cfg.params("track"), TrackerConfig)
-    assert isinstance(cfg.params("detect"), HotspotParams)
+    assert isinstance(cfg.params("detect"), HybridParams)
+    assert isinstance(cfg.params("detect").proposer, HotspotParams)
     assert isinstance(cfg.params("telemetry"), TelemetryParams)
     assert isinstance(cfg.params("rank"), RankParams)
     assert cfg.params("track") is cfg.params("track")

@@ -90,7 +90,8 @@ METRICS = ("precision", "recall", "f1", "hota", "idf1", "idsw", "persons_found",
 def _overrides(base: dict[str, Any], tracker: str, cmc: str, stride: int) -> dict[str, dict[str, Any]]:
     return {
         "track": {**base, "algorithm": tracker, "cmc": cmc},
-        "pipeline": {"name": "study", "frame_stride": stride},
+        # the study sets the frame rate itself: a pipeline's own analysis_fps (sar-default's 10) is cleared
+        "pipeline": {"name": "study", "frame_stride": stride, "analysis_fps": 0.0},
         "output": dict(NO_MEDIA),
     }
 

@@ -156,15 +156,19 @@ def test_bad_classify_tables_are_refused_naming_the_key(table, key) -> None:
     assert err.value.key == key
 
 
-def test_sar_default_classifies_and_other_detectors_are_left_alone(caplog) -> None:
-    cfg = load_pipeline(None)
+def test_sar_hotspot_classifies_and_other_detectors_are_left_alone(caplog) -> None:
+    cfg = load_pipeline("sar-hotspot")
     assert ClassifyParams.from_table(cfg.table("classify")).enabled
+    # sar-default's hybrid runs at 10 frames/s, off the model's fitted 30: off there (docs/generalization.md)
+    assert not ClassifyParams.from_table(load_pipeline(None).table("classify")).enabled
     obs = scripted_track(1, np.zeros((90, 2)), 0.5, 0.4)
     args = (obs, camera_above(90), {"sortie": (FX, FX)}, PLANE_UP_M)
     assert run_stage({"enabled": False}, {"type": "hotspot"}, *args) is None
     assert run_stage({"enabled": True}, {"type": "onnx"}, *args) is None
     assert "not applied to onnx tracks" in caplog.text
     assert run_stage({"enabled": True}, {"type": "hotspot"}, *args) is not None
+    hybrid = {"type": "hybrid", "proposer": {"type": "hotspot"}, "scorer": {"type": "onnx"}}
+    assert run_stage({"enabled": True}, hybrid, *args) is not None  # its boxes are the hot-spot proposals'
 
 
 def test_a_higher_threshold_offset_demotes_less() -> None:

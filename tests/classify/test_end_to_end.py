@@ -25,7 +25,7 @@ def _near(xy: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 def test_a_deer_goes_to_others_and_not_to_the_candidates(tmp_path) -> None:
     mission = simulate_mission(tmp_path / "m", SimulationParams(seed=13, duration_s=20.0, fps=10.0, **SCENE))
-    cfg = load_pipeline(None, overrides={"output": {"clips": False, "thumbnails": False}})
+    cfg = load_pipeline("sar-hotspot", overrides={"output": {"clips": False, "thumbnails": False}})
     out = tmp_path / "run"
     doc = run_mission(discover_sorties(mission.video), out, cfg, argv=[])  # validates every output file
 
