@@ -137,7 +137,7 @@ def run_tracks(run_dir: Path) -> pd.DataFrame:
     return track_table(pd.read_parquet(run_dir / "tracks.parquet"), cams, focal, plane, pad, ids)
 
 
-def seed_records(seed: int, work: Path, duration_s: float) -> pd.DataFrame:
+def seed_records(seed: int, work: Path, duration_s: float, pipeline: str | None = None) -> pd.DataFrame:
     """Simulate, analyse (classifier off) and label one seed; the run is kept in ``work`` (features are
     recomputed from it each time, so a change of the features needs no new simulation)."""
     out, labels_csv = work / f"run-{seed}", work / f"labels-{seed}.csv"
@@ -149,7 +149,7 @@ def seed_records(seed: int, work: Path, duration_s: float) -> pd.DataFrame:
 
         mission = simulate_mission(work / f"mission-{seed}", mission_params(seed, duration_s), force=True)
         overrides = {"classify": {"enabled": False}, "output": {"clips": False, "thumbnails": False}}
-        run_mission(discover_sorties(mission.video), out, load_pipeline(None, overrides), force=True, argv=[])
+        run_mission(discover_sorties(mission.video), out, load_pipeline(pipeline, overrides), force=True, argv=[])
         label_tracks(pd.read_parquet(out / "tracks.parquet"), mission.truth_dir).to_csv(labels_csv, index=False)
     labels = pd.read_csv(labels_csv).rename(columns={"label": "truth"})
     return run_tracks(out).merge(labels, on=["video", "track_id"], how="left").assign(seed=seed)
@@ -390,13 +390,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--report", type=Path, default=None, help="also write the report as JSON here")
     ap.add_argument("--no-write", action="store_true", help="do not write the model file")
     ap.add_argument("--hituav", type=Path, default=None, help="HIT-UAV root (images/val, annotations/val.json)")
+    ap.add_argument("--pipeline", default=None, help="pipeline the sorties are analysed with (default sar-default)")
+    ap.add_argument("--model-out", type=Path, default=MODEL_PATH, help="model file written (default: the shipped one)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     bad = sorted(set(args.seeds) & RESERVED_SEEDS)
     if bad:
         ap.error(f"seeds {bad} are reserved for the demo, seed 11 and the tests")
     args.work.mkdir(parents=True, exist_ok=True)
-    records = pd.concat([seed_records(s, args.work, args.duration) for s in args.seeds], ignore_index=True)
+    records = pd.concat(
+        [seed_records(s, args.work, args.duration, args.pipeline) for s in args.seeds], ignore_index=True
+    )
     decided = cross_validate(records, NON_PERSON)
     thr = thresholds(decided, NON_PERSON, args.margin)
     models = tuple(replace(fit_rows(records, label), threshold=thr[label]) for label in NON_PERSON)
@@ -423,7 +427,7 @@ def main(argv: list[str] | None = None) -> int:
 
         images, annotations = args.hituav / "images" / "val", args.hituav / "annotations" / "val.json"
         report["hituav_val_persons"] = hituav_check(models, records, hituav_shapes(images, annotations))
-        detected = hituav_shapes(images, annotations, load_pipeline(None).table("detect"))
+        detected = hituav_shapes(images, annotations, load_pipeline(args.pipeline).table("detect"))
         report["hituav_val_persons_as_detected"] = hituav_check(models, records, detected)
     json.dump(report, sys.stdout, indent=2)
     sys.stdout.write("\n")
@@ -435,10 +439,11 @@ def main(argv: list[str] | None = None) -> int:
             "seeds": args.seeds,
             "duration_s": args.duration,
             "margin_logit": args.margin,
+            "pipeline": args.pipeline or "sar-default",
             "held_out": held,
         }
-        save_models(models, MODEL_PATH, provenance)
-        log.info("model -> %s", MODEL_PATH)
+        save_models(models, args.model_out, provenance)
+        log.info("model -> %s", args.model_out)
     return 0
 
 

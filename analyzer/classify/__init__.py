@@ -19,10 +19,10 @@ person reached it. Tracks seen for less than ``min_duration_s`` are not classifi
 little motion to measure); re-identification pools a person's (or an animal's) tracks, so the decision is taken
 once per individual on all of its tracks, and a short fragment follows its individual.
 
-The model was fitted on tracks of the hot-spot detector (its box sizes); with another detector the stage classifies
-nothing and says so in run.json's warnings. The ``hybrid`` detector counts as its proposer (hot spots): its boxes
-are the proposals', and the model's own boxes only where no proposal is. Views outside the fitted slant ranges and depressions (the model's
-``domain``) are not classified either.
+The builtin model was fitted on tracks of the hot-spot detector (its box sizes) at 30 frames/s. With another
+detector the stage classifies nothing and says so in run.json's warnings. The ``hybrid`` detector counts as its
+proposer (hot spots): its boxes are the proposals', and the model's own boxes only where no proposal is. Views
+outside the fitted slant ranges and depressions (the model's ``domain``) are not classified either.
 
 Class ids: 0 person, 1 car, 2 bicycle, 3 other vehicle (the learned detector's classes), 10 warm non-person
 (``[classify] class_id``).
@@ -220,6 +220,8 @@ def detector_pad_px(detect: Any) -> float:
     from analyzer.detect._params import HotspotParams, parse_detector
 
     params = parse_detector(detect) if isinstance(detect, dict) else detect
+    if params.type == "hybrid":  # its boxes are the hot-spot proposals'
+        params = params.proposer
     return float(params.box_pad_px) if isinstance(params, HotspotParams) else 0.0
 
 

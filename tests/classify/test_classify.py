@@ -13,6 +13,7 @@ from analyzer.classify import (
     ClassifyParams,
     classify_tracks,
     demote,
+    detector_pad_px,
     pooled_logit,
     run_stage,
 )
@@ -169,6 +170,7 @@ def test_sar_hotspot_classifies_and_other_detectors_are_left_alone(caplog) -> No
     assert run_stage({"enabled": True}, {"type": "hotspot"}, *args) is not None
     hybrid = {"type": "hybrid", "proposer": {"type": "hotspot"}, "scorer": {"type": "onnx"}}
     assert run_stage({"enabled": True}, hybrid, *args) is not None  # its boxes are the hot-spot proposals'
+    assert detector_pad_px(hybrid) == detector_pad_px({"type": "hotspot"}) > 0
 
 
 def test_a_higher_threshold_offset_demotes_less() -> None:
