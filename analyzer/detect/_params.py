@@ -185,13 +185,7 @@ class CascadeParams(DetectorParams):
 
     @classmethod
     def prepare(cls, table: dict[str, Any], key: str) -> dict[str, Any]:
-        out = dict(table)
-        for name in ("proposer", "confirmer"):
-            value = table.get(name)
-            if not isinstance(value, dict):
-                raise ConfigError(f"{key}.{name}", "must be a table" if name in table else "missing (a detector table)")
-            out[name] = parse_detector(value, f"{key}.{name}")
-        return out
+        return parse_members(table, key, ("proposer", "confirmer"))
 
     def to_table(self) -> dict[str, Any]:
         return {**super().to_table(), "proposer": self.proposer.to_table(), "confirmer": self.confirmer.to_table()}
@@ -213,12 +207,7 @@ class HybridParams(DetectorParams):
 
     @classmethod
     def prepare(cls, table: dict[str, Any], key: str) -> dict[str, Any]:
-        out = dict(table)
-        for name in ("proposer", "scorer"):
-            value = table.get(name)
-            if not isinstance(value, dict):
-                raise ConfigError(f"{key}.{name}", "must be a table" if name in table else "missing (a detector table)")
-            out[name] = parse_detector(value, f"{key}.{name}")
+        out = parse_members(table, key, ("proposer", "scorer"))
         if out["scorer"].type != "onnx":
             raise ConfigError(f"{key}.scorer.type", f"must be \"onnx\" (a learned model), got {out['scorer'].type!r}")
         floor = out.get("evidence_floor", 0.02)
@@ -228,6 +217,17 @@ class HybridParams(DetectorParams):
 
     def to_table(self) -> dict[str, Any]:
         return {**super().to_table(), "proposer": self.proposer.to_table(), "scorer": self.scorer.to_table()}
+
+
+def parse_members(table: dict[str, Any], key: str, names: tuple[str, ...]) -> dict[str, Any]:
+    """``table`` with its nested detector tables ``names`` parsed (each required, named in errors)."""
+    out = dict(table)
+    for name in names:
+        value = table.get(name)
+        if not isinstance(value, dict):
+            raise ConfigError(f"{key}.{name}", "must be a table" if name in table else "missing (a detector table)")
+        out[name] = parse_detector(value, f"{key}.{name}")
+    return out
 
 
 DETECTOR_PARAMS: dict[str, type[DetectorParams]] = {
