@@ -101,6 +101,10 @@ class OnnxDetector:
         options.intra_op_num_threads = threads
         options.inter_op_num_threads = 1
         options.log_severity_level = 3
+        # No busy-waiting between runs: the pipeline decodes, tracks and writes between model passes on the same
+        # cores (benchmarks/bench_pipeline.py, sar-default, 2 rounds interleaved: per-frame stages 1.17x, whole run
+        # 1.09x faster; docs/measurements/run-speed-hybrid.txt)
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         try:
             self.session = ort.InferenceSession(str(model_path), options, providers=["CPUExecutionProvider"])
         except Exception as exc:  # onnxruntime raises its own untyped errors
