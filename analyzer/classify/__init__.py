@@ -214,14 +214,21 @@ def demote(observations: pd.DataFrame, result: Classification) -> pd.DataFrame:
     return out
 
 
+def box_detector(detect: Any) -> Any:
+    """The parsed params of the detector whose boxes the tracks carry: ``detect`` itself, or a hybrid's proposer
+    (its boxes are the hot-spot proposals', the model's own only where none is). ``detect``: params or table."""
+    from analyzer.detect._params import parse_detector
+
+    params = parse_detector(detect) if isinstance(detect, dict) else detect
+    return params.proposer if params.type == "hybrid" else params
+
+
 def detector_pad_px(detect: Any) -> float:
     """The margin (px) the pipeline's hot-spot detector adds around each blob; 0 for other detectors.
     ``detect``: the parsed ``[detect]`` params or the raw table."""
-    from analyzer.detect._params import HotspotParams, parse_detector
+    from analyzer.detect._params import HotspotParams
 
-    params = parse_detector(detect) if isinstance(detect, dict) else detect
-    if params.type == "hybrid":  # its boxes are the hot-spot proposals'
-        params = params.proposer
+    params = box_detector(detect)
     return float(params.box_pad_px) if isinstance(params, HotspotParams) else 0.0
 
 
@@ -237,16 +244,11 @@ def run_stage(
 ) -> Classification | None:
     """The ``[classify]`` stage of a run: None when it is off, or when the detector is not the model's.
     ``table``/``detect``: the parsed ``[classify]`` and ``[detect]`` params (or their raw tables)."""
-    from analyzer.detect._params import parse_detector
-
     params = table if isinstance(table, ClassifyParams) else ClassifyParams.from_table(table)
     if not params.enabled:
         return None
     models = params.load(base_dir)
-    if isinstance(detect, dict):
-        detect = parse_detector(detect)
-    if detect.type == "hybrid":  # its boxes are the hot-spot proposals' (the model's own only where none is)
-        detect = detect.proposer
+    detect = box_detector(detect)
     detector = detect.type
     if detector != MODEL_DETECTOR:
         log.warning(

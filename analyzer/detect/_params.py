@@ -210,7 +210,7 @@ class HybridParams(DetectorParams):
         out = parse_members(table, key, ("proposer", "scorer"))
         if out["scorer"].type != "onnx":
             raise ConfigError(f"{key}.scorer.type", f"must be \"onnx\" (a learned model), got {out['scorer'].type!r}")
-        floor = out.get("evidence_floor", 0.02)
+        floor = out.get("evidence_floor", cls.__dataclass_fields__["evidence_floor"].default)
         if isinstance(floor, (int, float)) and floor > out["scorer"].score_threshold:
             raise ConfigError(f"{key}.evidence_floor", "must not exceed the scorer's score_threshold")
         return out
