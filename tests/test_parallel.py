@@ -12,28 +12,19 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from mission_folders import two_sortie_mission
 
 from analyzer import parallel
 from analyzer.cli import main
 from analyzer.reid.collector import CollectedDescriptors
 from analyzer.report.sink import concat_parquet
-from analyzer.simulate import SimulationParams, simulate_mission
 
 
 @pytest.fixture(scope="module")
 def mission(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Two different short sorties (seeds 5 and 6) in one mission folder."""
-    root = tmp_path_factory.mktemp("parallel")
-    folder = root / "mission"
-    folder.mkdir()
-    for name, seed in (("a", 5), ("b", 6)):
-        one = root / name
-        simulate_mission(one, SimulationParams(seed=seed, duration_s=8.0, fps=10.0), force=True)
-        shutil.copy(one / "sortie.mp4", folder / f"{name}.mp4")
-        shutil.copy(one / "sortie.SRT", folder / f"{name}.SRT")
-    with (folder / "b.SRT").open("ab") as fh:
-        fh.write(b"\n\xe9\n")  # warnings while b is analysed (Latin-1, a dropped cue): they must reach run.json
-    return folder
+    # warnings while b is analysed (Latin-1, a dropped cue): they must reach run.json
+    return two_sortie_mission(tmp_path_factory.mktemp("parallel"), 8.0, garbled_log="b")
 
 
 @contextlib.contextmanager

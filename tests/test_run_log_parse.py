@@ -4,24 +4,16 @@ video's preparation), and a second run in the same process still reports its own
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
+
+from mission_folders import two_sortie_mission
 
 import analyzer.telemetry
 from analyzer.cli import main
-from analyzer.simulate import SimulationParams, simulate_mission
 
 
 def test_each_log_is_parsed_once_per_run_and_every_run_reports_its_warnings(tmp_path, monkeypatch) -> None:
-    folder = tmp_path / "mission"
-    folder.mkdir()
-    for name, seed in (("a", 5), ("b", 6)):
-        one = tmp_path / name
-        simulate_mission(one, SimulationParams(seed=seed, duration_s=4.0, fps=10.0), force=True)
-        shutil.copy(one / "sortie.mp4", folder / f"{name}.mp4")
-        shutil.copy(one / "sortie.SRT", folder / f"{name}.SRT")
-    with (folder / "a.SRT").open("ab") as fh:
-        fh.write(b"\n\xe9\n")  # parse warnings (Latin-1, a dropped cue) in the first sortie's log
+    folder = two_sortie_mission(tmp_path, 4.0, garbled_log="a")  # parse warnings in the first sortie's log
     parsed: list[str] = []
     load = analyzer.telemetry.load_flight_log
 
