@@ -9,7 +9,10 @@ artefacts included, as the pipeline sees it) and written as ``images/sim/<sortie
 like HIT-UAV's JPEGs). ``annotations/sim.json`` (HIT-UAV/COCO layout, category 0 = Person) holds the persons'
 truth boxes of those frames whose visible fraction is at least ``--min-visibility``; less visible persons become
 ignore regions (category "DontCare"), so the loss neither rewards nor punishes them. Animals, rocks and crowns are
-not annotated: they are the background a person detector must learn to reject.
+not annotated: they are the background a person detector must learn to reject. The animals' and warm rocks' boxes
+(``truth/clutter_gt.txt``, at least ``--min-visibility`` visible) go to ``annotations/sim-hard-negatives.json``
+(``{file name: [[x0, y0, x1, y1], ...]}``): ``train_detector.py --hard-negative-weight K`` punishes a person
+score there K times as hard as on plain background. Rerunning on an existing ``--out`` reuses its sorties.
 
 Seeds: the generalization benchmark uses 1000+ (fit) and 2000+ (test); keep ``--seed-base`` away from both so no
 benchmark scene is ever trained on. The layout is a HIT-UAV root, so ``train_detector.py --extra ROOT:sim`` reads it.
@@ -31,16 +34,20 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 log = logging.getLogger("export_sim_frames")
 
 PERSON_CLASS = 1  # gt.txt class of a person (mission.json "mot_classes")
+CLUTTER_CLASSES = (2, 3)  # clutter_gt.txt: animal, warm rock
 DONTCARE_CATEGORY = 4
 
 
 def export_sortie(mission: Path, name: str, out: Path, every_s: float, min_visibility: float,
-                  images: list, annotations: list) -> None:
+                  images: list, annotations: list, hard_negatives: dict) -> None:
     manifest = json.loads((mission / "mission.json").read_text())
     fps = float(manifest["fps"])
     gt = pd.read_csv(mission / "truth" / "gt.txt", header=None,
                      names=["frame", "id", "x", "y", "w", "h", "conf", "cls", "vis"])
     gt = gt[gt["cls"] == PERSON_CLASS]
+    clutter = pd.read_csv(mission / "truth" / "clutter_gt.txt", header=None,
+                          names=["frame", "id", "x", "y", "w", "h", "conf", "cls", "vis"])
+    clutter = clutter[clutter["cls"].isin(CLUTTER_CLASSES) & (clutter["vis"] >= min_visibility)]
     step = max(1, round(every_s * fps))
     cap = cv2.VideoCapture(str(mission / "sortie.mp4"))
     frame = 0
@@ -61,6 +68,9 @@ def export_sortie(mission: Path, name: str, out: Path, every_s: float, min_visib
             annotations.append({"id": len(annotations), "image_id": image_id, "category_id": category,
                                 "bbox": [float(row.x), float(row.y), float(row.w), float(row.h)],
                                 "area": float(row.w * row.h)})
+        hard = clutter[clutter["frame"] == frame]
+        hard_negatives[file_name] = [[float(r.x), float(r.y), float(r.x + r.w), float(r.y + r.h)]
+                                     for r in hard.itertuples()]
     cap.release()
 
 
@@ -85,6 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     (args.out / "annotations").mkdir(exist_ok=True)
     images: list = []
     annotations: list = []
+    hard_negatives: dict = {}
     work = args.out / "missions"
     for k in range(args.sorties):
         seed = args.seed_base + k
@@ -97,15 +108,18 @@ def main(argv: list[str] | None = None) -> int:
                 log.warning("sortie %d (seed %d) skipped: %s", k, seed, err)
                 continue
         before = len(images)
-        export_sortie(mission, f"s{seed}", args.out, args.every_s, args.min_visibility, images, annotations)
+        export_sortie(mission, f"s{seed}", args.out, args.every_s, args.min_visibility, images, annotations,
+                      hard_negatives)
         log.info("sortie %d (seed %d, %.0f m, hfov %.0f): %d frames", k, seed, params.altitude_m, params.hfov_deg,
                  len(images) - before)
     doc = {"images": images, "annotation": annotations,
            "categories": [{"id": 0, "name": "Person"}, {"id": DONTCARE_CATEGORY, "name": "DontCare"}],
            "info": {"description": "mission-analyzer simulator, domain_randomized", "seed_base": args.seed_base}}
     (args.out / "annotations" / "sim.json").write_text(json.dumps(doc))
+    (args.out / "annotations" / "sim-hard-negatives.json").write_text(json.dumps(hard_negatives))
     n_persons = sum(a["category_id"] == 0 for a in annotations)
-    log.info("%d frames, %d person boxes -> %s", len(images), n_persons, args.out)
+    n_hard = sum(len(v) for v in hard_negatives.values())
+    log.info("%d frames, %d person boxes, %d animal/rock boxes -> %s", len(images), n_persons, n_hard, args.out)
     return 0
 
 

@@ -8,6 +8,9 @@ checkpoint so far (the log and summary.json say so; such a run is seeded but not
 ``--init-from`` starts a continuation phase from a checkpoint's weights with its own schedule.
 ``--extra ROOT:SPLIT`` adds images in the same layout to the training set (frames of the calibrated simulator,
 ``tools/export_sim_frames.py``); selection stays on held-out HIT-UAV train, reporting on HIT-UAV val.
+An extra set's ``annotations/SPLIT-hard-negatives.json`` (``{file name: [[x0, y0, x1, y1], ...]}``: the
+simulator's warm rocks and animals) marks hard negatives: ``--hard-negative-weight K`` multiplies the focal
+loss's background term inside those boxes by K (1: plain background, the file is then not read).
 ``--resume`` continues an interrupted run from ``OUT/resume.pt`` (written every ``--checkpoint-every`` steps and
 at each epoch's end): weights, optimiser, step, position in the epoch, both random generators, history, best so
 far and the training time already spent, so CPU time accumulates over several runs; the time budget counts the
@@ -155,8 +158,11 @@ def build_targets(
     n_classes: int,
     min_radius: int = 0,
     box_radius: int = 0,
+    hard: np.ndarray | None = None,
+    hard_weight: float = 1.0,
 ):
-    """Heatmap (C, h, w), ignore mask (h, w), regression targets (4, h, w), centre mask (h, w), box weights (h, w).
+    """Heatmap (C, h, w), ignore mask (h, w), regression targets (4, h, w), centre mask (h, w), box weights (h, w),
+    background weights (h, w): ``hard_weight`` inside the hard-negative boxes ``hard`` (N, 4) px, 1 elsewhere.
 
     ``min_radius`` (cells) widens the Gaussian of tiny objects, whose CenterNet radius rounds to 0 (most HIT-UAV
     persons): the cells next to the centre are then not punished as hard as background. ``box_radius`` > 0 also
@@ -174,6 +180,10 @@ def build_targets(
     valid = np.ones((h, w), np.float32)
     for x0, y0, x1, y1 in ignores / STRIDE:
         valid[max(int(y0), 0) : max(int(math.ceil(y1)), 0), max(int(x0), 0) : max(int(math.ceil(x1)), 0)] = 0.0
+    neg_weight = np.ones((h, w), np.float32)
+    for x0, y0, x1, y1 in (hard if hard is not None and hard_weight != 1.0 else np.zeros((0, 4))) / STRIDE:
+        cells = neg_weight[max(int(y0), 0) : max(int(math.ceil(y1)), 0), max(int(x0), 0) : max(int(math.ceil(x1)), 0)]
+        cells[...] = np.maximum(cells, hard_weight)
     yy, xx = np.mgrid[0:h, 0:w]
     cells = boxes / STRIDE
     order = np.arange(len(cells))
@@ -208,13 +218,14 @@ def build_targets(
             box_weight[iy, ix] = 1.0
         reg[:, iy, ix] = (bw, bh, cx - ix, cy - iy)
         reg_mask[iy, ix] = 1.0
-    return heat, valid, reg, reg_mask, box_weight
+    return heat, valid, reg, reg_mask, box_weight, neg_weight
 
 
 class HitUavSet:
-    """Decoded gray images held in memory with their boxes (xyxy px), classes and ignore regions."""
+    """Decoded gray images held in memory with their boxes (xyxy px), classes, ignore regions and hard negatives
+    (``annotations/SPLIT-hard-negatives.json`` when ``hard_negatives`` and the file exists; else none)."""
 
-    def __init__(self, root: Path, split: str, names: set[str] | None = None) -> None:
+    def __init__(self, root: Path, split: str, names: set[str] | None = None, hard_negatives: bool = False) -> None:
         gt = load_annotations(root / "annotations" / f"{split}.json")
         keep = [im for im in gt.images if names is None or im.file_name in names]
         self.names = [im.file_name for im in keep]
@@ -225,6 +236,9 @@ class HitUavSet:
         self.boxes = [im.xyxy for im in keep]
         self.classes = [im.class_id for im in keep]
         self.ignores = [im.ignore_xyxy for im in keep]
+        hard_file = root / "annotations" / f"{split}-hard-negatives.json"
+        hard = json.loads(hard_file.read_text()) if hard_negatives and hard_file.is_file() else {}
+        self.hard = [np.asarray(hard.get(n, []), np.float32).reshape(-1, 4) for n in self.names]
         self.gt = keep
 
     def __len__(self) -> int:
@@ -232,14 +246,19 @@ class HitUavSet:
 
     def extend(self, other: HitUavSet) -> None:
         """Append another set's images (e.g. simulator frames, ``--extra``)."""
-        for name in ("names", "images", "boxes", "classes", "ignores", "gt"):
+        for name in ("names", "images", "boxes", "classes", "ignores", "hard", "gt"):
             getattr(self, name).extend(getattr(other, name))
 
 
 def augment(
-    img: np.ndarray, boxes: np.ndarray, ignores: np.ndarray, crop_hw: tuple[int, int], rng: np.random.Generator
+    img: np.ndarray, boxes: np.ndarray, ignores: np.ndarray, crop_hw: tuple[int, int], rng: np.random.Generator,
+    hard: np.ndarray | None = None,
 ):
-    """Scale jitter (altitude), random crop, flips, gain/offset and noise; boxes follow the geometry."""
+    """Scale jitter (altitude), random crop, flips, gain/offset and noise; boxes follow the geometry. With ``hard``
+    (hard-negative boxes) the clipped, flipped hard boxes are returned as a fifth value."""
+    n_ign = len(ignores)
+    if hard is not None:  # hard negatives follow the ignores' geometry; split off again below
+        ignores = np.concatenate([ignores.reshape(-1, 4), hard.reshape(-1, 4)])
     scale = math.exp(rng.uniform(math.log(SCALE_JITTER[0]), math.log(SCALE_JITTER[1])))
     h0, w0 = img.shape
     img = cv2.resize(img, (round(w0 * scale), round(h0 * scale)), interpolation=cv2.INTER_LINEAR)
@@ -264,7 +283,11 @@ def augment(
     kept = np.asarray(kept, bool)
     cut = boxes[~kept]  # mostly cut off by the crop: neither positive nor negative
     boxes = np.clip(boxes[kept], 0, clip)
-    ignores = np.concatenate([np.clip(ignores, 0, clip), np.clip(cut, 0, clip)]).reshape(-1, 4)
+    hard_out = np.clip(ignores[n_ign:], 0, clip).reshape(-1, 4) if hard is not None else None
+    ignores = np.concatenate([np.clip(ignores[:n_ign], 0, clip), np.clip(cut, 0, clip)]).reshape(-1, 4)
+    if hard_out is not None:  # flipped below with the ignores, then split off
+        ignores = np.concatenate([ignores, hard_out])
+        n_ign = len(ignores) - len(hard_out)
     if rng.random() < 0.5:
         img = img[:, ::-1]
         boxes = np.stack([cw - boxes[:, 2], boxes[:, 1], cw - boxes[:, 0], boxes[:, 3]], 1).reshape(-1, 4)
@@ -276,23 +299,25 @@ def augment(
     out = img.astype(np.float32) * rng.uniform(*CONTRAST_JITTER)
     out += rng.uniform(-BRIGHTNESS_JITTER, BRIGHTNESS_JITTER)
     out += rng.normal(0.0, rng.uniform(0, NOISE_STD_MAX), out.shape).astype(np.float32)
+    if hard is not None:
+        return np.clip(out, 0, 255), boxes, kept, ignores[:n_ign], ignores[n_ign:]
     return np.clip(out, 0, 255), boxes, kept, ignores
 
 
-def make_batch(data: HitUavSet, indices: np.ndarray, crop_hw, rng, n_classes, min_radius=0, box_radius=0):
-    images, heats, valids, regs, masks, weights = [], [], [], [], [], []
+def make_batch(data: HitUavSet, indices: np.ndarray, crop_hw, rng, n_classes, min_radius=0, box_radius=0,
+               hard_weight=1.0):
+    """Images (B, 1, H, W) and the targets of :func:`build_targets`, stacked, as tensors."""
+    columns: list[list[np.ndarray]] = [[] for _ in range(7)]
     out_hw = (crop_hw[0] // STRIDE, crop_hw[1] // STRIDE)
     for i in indices:
-        img, boxes, kept, ignores = augment(data.images[i], data.boxes[i], data.ignores[i], crop_hw, rng)
-        heat, valid, reg, mask, weight = build_targets(boxes, data.classes[i][kept], ignores, out_hw, n_classes,
-                                                       min_radius, box_radius)
-        images.append(img[None])
-        heats.append(heat)
-        valids.append(valid)
-        regs.append(reg)
-        masks.append(mask)
-        weights.append(weight)
-    arrays = (images, heats, valids, regs, masks, weights)
+        hard = data.hard[i] if hard_weight != 1.0 else None
+        img, boxes, kept, ignores, *rest = augment(data.images[i], data.boxes[i], data.ignores[i], crop_hw, rng,
+                                                   hard)
+        targets = build_targets(boxes, data.classes[i][kept], ignores, out_hw, n_classes, min_radius, box_radius,
+                                rest[0] if rest else None, hard_weight)
+        for column, value in zip(columns, (img[None], *targets), strict=True):
+            column.append(value)
+    arrays = columns
     return tuple(torch.from_numpy(np.ascontiguousarray(np.stack(a))) for a in arrays)
 
 
@@ -313,12 +338,15 @@ def giou_loss(reg_pred: torch.Tensor, reg: torch.Tensor, box_weight: torch.Tenso
     return ((1 - giou) * box_weight[sel]).sum()
 
 
-def centernet_loss(logits, reg_pred, heat, valid, reg, mask, box_weight, giou_weight: float = 0.0):
+def centernet_loss(logits, reg_pred, heat, valid, reg, mask, box_weight, neg_weight=None, giou_weight: float = 0.0):
     """Penalty-reduced focal loss (alpha 2, beta 4) + L1 on wh (in cells) and offset at the centres, plus
-    ``giou_weight`` times the GIoU loss of the decoded boxes (per object, over its box cells) when > 0."""
+    ``giou_weight`` times the GIoU loss of the decoded boxes (per object, over its box cells) when > 0.
+    ``neg_weight`` (B, h, w) scales the background term per cell (hard negatives)."""
     pred = torch.sigmoid(logits).clamp(1e-4, 1 - 1e-4)
     pos = heat.eq(1.0).float()
     neg = (1 - pos) * valid[:, None]
+    if neg_weight is not None:
+        neg = neg * neg_weight[:, None]
     pos_loss = torch.log(pred) * (1 - pred) ** 2 * pos
     neg_loss = torch.log(1 - pred) * pred**2 * (1 - heat) ** 4 * neg
     n_pos = pos.sum().clamp(min=1.0)
@@ -476,6 +504,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="also train the boxes on cells this many cells around each centre (for --giou-weight)")
     ap.add_argument("--min-radius", type=int, default=0,
                     help="smallest heatmap Gaussian radius in cells (0: CenterNet's rule alone)")
+    ap.add_argument("--hard-negative-weight", type=float, default=1.0,
+                    help="background loss weight inside the --extra sets' hard-negative boxes (1: plain background)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     torch.set_num_threads(args.threads)
@@ -489,9 +519,10 @@ def main(argv: list[str] | None = None) -> int:
     select = HitUavSet(args.data, "train", holdout)
     for spec in args.extra:
         root, _, split = spec.rpartition(":")
-        extra = HitUavSet(Path(root), split)
+        extra = HitUavSet(Path(root), split, hard_negatives=args.hard_negative_weight != 1.0)
         train.extend(extra)
-        log.info("extra training set %s: %d images", spec, len(extra))
+        log.info("extra training set %s: %d images, %d hard-negative boxes", spec, len(extra),
+                 sum(len(h) for h in extra.hard))
     log.info("train %d images, selection %d images (from train), loaded in %.1fs", len(train), len(select),
              time.monotonic() - t_start)
 
@@ -564,7 +595,7 @@ def main(argv: list[str] | None = None) -> int:
         b = first_batch
         for b in range(first_batch, steps_per_epoch):
             batch = make_batch(train, order[b * args.batch : (b + 1) * args.batch], tuple(args.crop), rng, n_classes,
-                               args.min_radius, args.box_radius)
+                               args.min_radius, args.box_radius, args.hard_negative_weight)
             for g in opt.param_groups:
                 g["lr"] = lr_at(step)
             logits, reg_pred = net(batch[0])

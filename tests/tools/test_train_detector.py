@@ -27,7 +27,7 @@ def targets(td, boxes, **kw):
 
 def test_neighbour_cells_point_back_to_the_centre(td):
     # box 8..20 x 10..30 px = cells 2..5 x 2.5..7.5: centre (3.5, 5.0) in cell (3, 5)
-    heat, valid, reg, centre, weight = targets(td, [[8, 10, 20, 30]], box_radius=1)
+    heat, valid, reg, centre, weight, _ = targets(td, [[8, 10, 20, 30]], box_radius=1)
     assert centre.sum() == 1 and centre[5, 3] == 1
     cells = np.argwhere(weight > 0)
     assert len(cells) == 9 and weight.sum() == pytest.approx(1.0)
@@ -37,7 +37,8 @@ def test_neighbour_cells_point_back_to_the_centre(td):
 
 
 def test_defaults_train_the_centre_only(td):
-    heat, valid, reg, centre, weight = targets(td, [[8, 10, 20, 30]])
+    heat, valid, reg, centre, weight, background = targets(td, [[8, 10, 20, 30]])
+    assert (background == 1).all()  # no hard negatives: plain background weights
     np.testing.assert_array_equal(weight, centre)
     wide = targets(td, [[8, 10, 14, 22]], min_radius=1)[0][0]
     narrow = targets(td, [[8, 10, 14, 22]])[0][0]  # a 1.5 x 3 cell box: CenterNet radius 0
@@ -46,10 +47,40 @@ def test_defaults_train_the_centre_only(td):
 
 def test_small_object_keeps_its_cells_next_to_a_large_one(td):
     big, small = [0, 0, 64, 64], [36, 36, 44, 44]  # small centre (10, 10) inside big's, big centre (8, 8)
-    _, _, reg, centre, weight = targets(td, [small, big], box_radius=2)
+    _, _, reg, centre, weight, _ = targets(td, [small, big], box_radius=2)
     assert centre[10, 10] == 1 and centre[8, 8] == 1
     np.testing.assert_allclose(reg[:2, 9, 9], [2.0, 2.0])  # in both regions: the small box keeps it
     np.testing.assert_allclose(reg[:2, 8, 8], [16.0, 16.0])  # the big box's centre is not taken over
+
+
+def test_hard_negative_boxes_weigh_the_background_term(td):
+    rock = np.asarray([[32, 16, 48, 24]], np.float32)  # cells 8..12 x 4..6
+    background = targets(td, [[8, 10, 20, 30]], hard=rock, hard_weight=4.0)[5]
+    assert (background[4:6, 8:12] == 4.0).all() and background.sum() == 16 * 16 - 8 + 8 * 4.0
+    assert (targets(td, [[8, 10, 20, 30]], hard=rock, hard_weight=1.0)[5] == 1).all()
+    heat = torch.zeros(1, 4, 16, 16)
+    logits = torch.full((1, 4, 16, 16), -9.0)  # confident background everywhere ...
+    logits[0, 0, 5, 9] = 1.0  # a person score on the rock
+    args = (logits, torch.zeros(1, 4, 16, 16), heat, torch.ones(1, 16, 16), torch.zeros(1, 4, 16, 16),
+            torch.zeros(1, 16, 16), torch.zeros(1, 16, 16))
+    plain = td.centernet_loss(*args)[1][0]
+    weighted = td.centernet_loss(*args, neg_weight=torch.from_numpy(background[None]))[1][0]
+    assert weighted == pytest.approx(4.0 * plain, rel=1e-3)  # ... so the rock's cell is the loss, 4 x
+
+
+def test_hard_negatives_follow_the_augmentation(td):
+    """A hard-negative box goes through scale, crop, clipping and flips exactly as an ignore region does, and
+    carrying it changes none of the random draws."""
+    img = np.arange(64 * 80, dtype=np.uint8).reshape(64, 80)
+    person, rock = np.asarray([[10, 10, 20, 30]], np.float32), np.asarray([[50, 40, 60, 50]], np.float32)
+    none = np.zeros((0, 4), np.float32)
+    for seed in range(8):
+        as_ignore = td.augment(img, person, rock, (48, 64), np.random.default_rng(seed))
+        out = td.augment(img, person, none, (48, 64), np.random.default_rng(seed), rock)
+        np.testing.assert_array_equal(out[0], as_ignore[0])  # same image, same person box
+        np.testing.assert_array_equal(out[1], as_ignore[1])
+        np.testing.assert_array_equal(out[4], as_ignore[3][:1])  # the rock where the ignore region went
+        np.testing.assert_array_equal(out[3], as_ignore[3][1:])  # the ignores: only the boxes the crop cut
 
 
 def test_giou_loss(td):
