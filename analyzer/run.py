@@ -354,7 +354,7 @@ def _write_media(
         return candidates
     from dataclasses import replace
 
-    from analyzer.report.clips import render_video_media
+    from analyzer.report.clips import clip_frame_step, render_video_media
 
     by_name = {r.name: r for r in results}
     media: dict[int, tuple[str, str]] = {}  # rank -> (clip, thumbnail)
@@ -371,6 +371,7 @@ def _write_media(
             max_frames=int(output.clip_max_s * (r.stats.get("fps") or 30.0)),
             pad_s=0.0,  # the candidate's span is already padded by the rank stage
             source_params=cfg_source,
+            frame_step=clip_frame_step(output.clip_fps, r.stats.get("fps") or 0.0),
         )
         for m in done:
             for written in (m.clip, m.thumbnail):

@@ -206,6 +206,13 @@ def plan_media(
     return MediaPlan(first, max(first, last), best, best_box)
 
 
+def clip_frame_step(clip_fps: float, video_fps: float) -> int:
+    """Video frames per clip frame for ``[output] clip_fps`` (0: every frame; an unknown video rate: every frame)."""
+    if clip_fps <= 0 or video_fps <= 0:
+        return 1
+    return max(1, round(video_fps / clip_fps))
+
+
 def _table_fps(tracks: pd.DataFrame) -> float:
     """Frame rate implied by the table's (frame, t_ns) pairs, 0 when it cannot tell."""
     pairs = tracks[["frame", "t_ns"]].drop_duplicates("frame").sort_values("frame").to_numpy(np.int64)
@@ -308,6 +315,7 @@ def render_video_media(
     thumb_size_px: int = DEFAULT_THUMB_SIZE_PX,
     source_params: dict[str, Any] | None = None,
     max_open_clips: int = DEFAULT_MAX_OPEN_CLIPS,
+    frame_step: int = 1,
 ) -> list[MediaResult]:
     """Write the clips and/or thumbnails of ``candidates`` (all of one video) under ``out_dir``, in one
     sequential read of the video: a frame needed by several clips is decoded once and goes to each clip's
@@ -319,10 +327,14 @@ def render_video_media(
     span; ``codec`` is "auto" | "h264" | "mp4v", ``crf``/``x264_preset`` tune libx264; frames narrower than
     ``min_width_px`` are enlarged by an integer factor; the thumbnail is ``thumb_size_px`` high.
     ``source_params`` is the run's ``[source]`` table, for inputs read through analyzer.sources (image folders,
-    stills, bags).
+    stills, bags). ``frame_step`` N > 1: the clips show the frames whose index is a multiple of N, at the video's
+    rate / N (a clip at the pipeline's analysis stride shows exactly the frames the detector saw); the frames
+    between are decoded but not converted, drawn or encoded.
     """
     if max_open_clips < 1:
         raise ValueError("max_open_clips must be >= 1")
+    if frame_step < 1:
+        raise ValueError("frame_step must be >= 1")
     out = Path(out_dir)
     if candidates and "video" in tracks.columns:
         tracks = tracks[tracks["video"] == candidates[0].video]
@@ -343,7 +355,11 @@ def render_video_media(
                     f"thumbs/rank-{c.rank:02d}.png" if thumbnails else None,
                 )
             )  # fmt: skip
-        fmt = _ClipFormat(fps, codec, crf, x264_preset, min_width_px)
+        fmt = _ClipFormat(fps / frame_step, codec, crf, x264_preset, min_width_px)
+        best_frames = {j.plan.best_frame for j in jobs}
+
+        def wanted(index: int) -> bool:
+            return index % frame_step == 0 or index in best_frames
         read_through = int(round(READ_THROUGH_GAP_S * fps))
         waves = schedule_waves([(j.first, j.last) for j in jobs], max_open_clips)
         try:
@@ -353,10 +369,12 @@ def render_video_media(
                     k = int(np.searchsorted(times[:, 0], first)) if len(times) else 0
                     if k < len(times) and times[k, 0] == first:
                         reader.expected_ns[first] = int(times[k, 1])  # the seek's check
-                    for index, t_s, image in reader.read_span(first, last):
+                    for index, t_s, image in reader.read_span(first, last, wanted if frame_step > 1 else None):
+                        if frame_step > 1 and not wanted(index):
+                            continue
                         for job in members:
                             if job.first <= index <= job.last:
-                                _feed(job, index, t_s, image, out, tracks, fmt)
+                                _feed(job, index, t_s, image, out, tracks, fmt, index % frame_step == 0)
                     for job in members:  # the segment ended (early, where the video is shorter than its header)
                         if not job.done and job.last <= last:
                             _finish(job, reader, video_path, out, thumb_size_px)
@@ -379,12 +397,14 @@ def render_video_media(
 
 
 def _feed(
-    job: _Job, index: int, t_s: float, image: np.ndarray, out: Path, tracks: pd.DataFrame, fmt: _ClipFormat
+    job: _Job, index: int, t_s: float, image: np.ndarray, out: Path, tracks: pd.DataFrame, fmt: _ClipFormat,
+    in_clip: bool = True,
 ) -> None:
-    """One decoded frame for ``job``: kept when it is the best frame, rendered into the clip when one is asked."""
+    """One decoded frame for ``job``: kept when it is the best frame, rendered into the clip when one is asked
+    and the frame is one the clip shows (``in_clip``)."""
     if index == job.plan.best_frame:
         job.best_image = image
-    if job.clip_rel is None:
+    if job.clip_rel is None or not in_clip:
         return
     if job.encoder is None:
         job.started = time.perf_counter()

@@ -23,7 +23,7 @@ import signal
 import subprocess
 import sys
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from fractions import Fraction
 from pathlib import Path
 from types import TracebackType
@@ -331,7 +331,11 @@ class SpanReader:
                 return False, None
         return cap.read()
 
-    def read_span(self, first: int, last: int) -> Iterator[tuple[int, float, np.ndarray]]:
+    def read_span(
+        self, first: int, last: int, wanted: Callable[[int], bool] | None = None
+    ) -> Iterator[tuple[int, float, np.ndarray]]:
+        """The frames ``first..last``; where ``wanted`` says no for an index of a video file, the frame is decoded
+        (the stream needs it) but neither converted nor yielded."""
         if last < first:
             return
         if self._source is not None:
@@ -339,6 +343,8 @@ class SpanReader:
 
             stretch: tuple[float, float] | None = None  # one 16-bit display stretch per span: no flicker
             for frame in frames_between(self._source, first, last):
+                if wanted is not None and not wanted(frame.index):
+                    continue
                 if frame.image.dtype == np.uint16 and stretch is None:
                     stretch = display_stretch(frame.image)
                 yield frame.index, frame.t_ns / 1e9, to_bgr(frame.image, stretch)
@@ -348,6 +354,10 @@ class SpanReader:
         while ok and image is not None and index <= last:
             yield index, self._cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0, to_bgr(image)
             index += 1
+            while index <= last and wanted is not None and not wanted(index):
+                if not self._cap.grab():  # decoded, not converted: a frame nobody asked for
+                    return
+                index += 1
             if index <= last:
                 ok, image = self._cap.read()
 

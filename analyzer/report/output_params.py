@@ -16,6 +16,9 @@ class OutputParams(Params):
     thumbnails: bool = param(True, doc="write a thumbnail per candidate")
     max_clips: int = param(20, lo=0)
     clip_max_s: float = param(60.0, lo=0.0, lo_open=True)
+    clip_fps: float = param(
+        0.0, lo=0.0, doc="clips show every Nth video frame, N = the video's rate / this (rounded); 0: every frame"
+    )  # at the pipeline's analysis rate a clip shows the frames the detector saw, each with its own boxes
     validate: bool = param(True, doc="validate every output against its schema")
     report_tiles: str = param(
         "", doc="tile URL template for report.html's map ({z}/{x}/{y}); empty: a metric grid, no request made"

@@ -11,6 +11,7 @@ import pytest
 from analyzer.errors import VideoError
 from analyzer.report.clips import (
     CAPTION_BAND_PX,
+    clip_frame_step,
     plan_media,
     render_candidate_media,
     write_candidate_media,
@@ -87,6 +88,30 @@ def test_clip_has_the_padded_span_and_reads_back(tmp_path: Path, video: Path) ->
     assert cap.get(cv2.CAP_PROP_FPS) == pytest.approx(FPS, rel=1e-3)
     thumb = cv2.imread(str(tmp_path / result.thumbnail))
     assert thumb is not None and thumb.shape[0] == 256
+
+
+def test_a_frame_step_shows_every_nth_frame_at_the_reduced_rate(tmp_path: Path, video: Path) -> None:
+    cand = make_candidate(1, video="flight1.mp4", frame_start=61, frame_end=80, track_ids=(3,))
+    tracks = tracks_table("flight1.mp4", range(55, 90), stride=3)  # the pipeline analysed every 3rd frame
+    result = render_candidate_media(tmp_path, video, cand, tracks, pad_s=0.5, min_width_px=0, frame_step=3)
+    frames = clip_frames(tmp_path / result.clip)
+    shown = [read_index(f, CAPTION_BAND_PX) for f in frames]
+    assert shown == list(range(48, 96, 3)) and result.frames == len(shown)  # span 46..95, multiples of 3
+    cap = cv2.VideoCapture(str(tmp_path / result.clip))
+    assert cap.get(cv2.CAP_PROP_FPS) == pytest.approx(FPS / 3, rel=1e-3)  # plays in real time
+    tracks = tracks_table("flight1.mp4", range(55, 90), stride=2)  # best frame 62: not a multiple of 3
+    stepped = render_candidate_media(tmp_path / "step", video, cand, tracks, pad_s=0.5, frame_step=3)
+    full = render_candidate_media(tmp_path / "full", video, cand, tracks, pad_s=0.5)
+    same_best = cv2.imread(str(tmp_path / "step" / stepped.thumbnail)), cv2.imread(str(tmp_path / "full" / full.thumbnail))
+    np.testing.assert_array_equal(*same_best)  # the thumbnail's best frame is read whatever the step
+    with pytest.raises(ValueError, match="frame_step"):
+        render_candidate_media(tmp_path, video, cand, tracks, frame_step=0)
+
+
+def test_clip_frame_step_from_the_clip_rate() -> None:
+    assert clip_frame_step(10.0, 30.0) == 3 and clip_frame_step(10.0, 29.97) == 3
+    assert clip_frame_step(0.0, 30.0) == 1 and clip_frame_step(10.0, 0.0) == 1  # every frame; rate unknown
+    assert clip_frame_step(10.0, 9.0) == 1 and clip_frame_step(7.5, 30.0) == 4
 
 
 @pytest.mark.skipif(ffmpeg_exe() is None, reason="imageio-ffmpeg not installed")
