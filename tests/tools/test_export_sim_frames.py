@@ -1,10 +1,7 @@
 """tools/export_sim_frames.py: frames, person boxes and the hard negatives (animals, warm rocks) of a simulated
 sortie, written by the project's own simulator."""
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -14,16 +11,10 @@ import pytest
 from analyzer.evaluation.coco import load_annotations
 from analyzer.simulate import SimulationParams, simulate_mission
 
-TOOLS = Path(__file__).resolve().parents[2] / "tools"
-
 
 @pytest.fixture(scope="module")
-def exporter():
-    spec = importlib.util.spec_from_file_location("export_sim_frames", TOOLS / "export_sim_frames.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["export_sim_frames"] = module
-    spec.loader.exec_module(module)
-    return module
+def exporter(load_tool):
+    return load_tool("export_sim_frames")
 
 
 def test_hard_negatives_are_the_clutter_boxes_of_each_exported_frame(exporter, tmp_path):

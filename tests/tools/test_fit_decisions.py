@@ -2,22 +2,15 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
-from pathlib import Path
 
 import pandas as pd
 import pytest
 
-TOOL = Path(__file__).resolve().parents[2] / "tools" / "fit_decisions.py"
-
 
 @pytest.fixture(scope="module")
-def fd():
-    spec = importlib.util.spec_from_file_location("fit_decisions", TOOL)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def fd(load_tool):
+    return load_tool("fit_decisions")
 
 
 def sortie(ranked_dists: list[list[float]], n_persons: int) -> tuple[pd.DataFrame, int, float]:

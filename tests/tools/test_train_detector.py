@@ -1,23 +1,16 @@
 """The training script's box targets and GIoU loss (tools/train_detector.py; needs torch, skipped without it)."""
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
-TOOLS = Path(__file__).resolve().parents[2] / "tools"
 
 
 @pytest.fixture(scope="module")
-def td():
-    spec = importlib.util.spec_from_file_location("train_detector", TOOLS / "train_detector.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["train_detector"] = module
-    spec.loader.exec_module(module)
-    return module
+def td(load_tool):
+    return load_tool("train_detector")
 
 
 def targets(td, boxes, **kw):
