@@ -3,7 +3,9 @@
 A track takes part when it was confirmed by the tracker, lasted ``min_track_s`` and was located in at least
 ``min_located_frames`` frames. Tracks of the ``classes`` ranked (persons by default) whose fused positions lie
 within ``merge_distance_m`` of each other are one place on the ground — one candidate — whether they overlap in time
-(fragments of one sighting, a group) or not (the same place seen on another pass or in another video). A candidate's
+(fragments of one sighting, a group) or not (the same place seen on another pass or in another video); tracks seen at
+the same time in one video for over a second are two things, one place only within ``concurrent_merge_distance_m``
+(by default the same distance). A candidate's
 subsequence (its clip) is the longest union of its tracks' padded, overlapping time spans in one video.
 
 Score, in 0..1 before rule factors (each term saturates, weights from the config):
@@ -40,6 +42,7 @@ from analyzer.records import Candidate
 
 NS = 1_000_000_000
 FAINT_CLASS_ID = 11  # tracks the scene-relative evidence gate keeps out of the candidates (run.json "faint")
+CONCURRENT_MIN_OVERLAP_S = 1.0  # tracks of one video seen together longer than this are two objects
 
 
 @dataclass(frozen=True)
@@ -50,6 +53,9 @@ class RankParams(Params):
     min_track_s: float = param(1.0, lo=0.0)
     min_located_frames: int = param(5, lo=0)
     merge_distance_m: float = param(6.0, lo=0.0)
+    concurrent_merge_distance_m: float | None = param(
+        None, lo=0.0, doc="tracks seen together (> 1 s, one video) are one place only this close; none: merge_distance_m"
+    )
     pad_s: float = param(2.0, lo=0.0)
     persistence_scale_s: float = param(3.0, lo=0.0, lo_open=True)
     viewpoint_scale: float = param(2.0, lo=0.0, lo_open=True)
@@ -175,11 +181,25 @@ def eligible(summaries: pd.DataFrame, params: RankParams) -> pd.DataFrame:
     return summaries[keep].reset_index(drop=True)
 
 
+def concurrent_pairs(summaries: pd.DataFrame, min_overlap_s: float = CONCURRENT_MIN_OVERLAP_S) -> np.ndarray:
+    """``(N, N)`` bool: tracks of one video whose time spans overlap by more than ``min_overlap_s`` (seen together:
+    two objects, not fragments of one; a hand-over between fragments overlaps by a few frames at most)."""
+    video = summaries["video"].to_numpy()
+    t0 = summaries["t_start_ns"].to_numpy(np.int64)
+    t1 = summaries["t_end_ns"].to_numpy(np.int64)
+    overlap = np.minimum(t1[:, None], t1[None, :]) - np.maximum(t0[:, None], t0[None, :])
+    return (video[:, None] == video[None, :]) & (overlap > min_overlap_s * NS)
+
+
 def group_by_place(
-    summaries: pd.DataFrame, merge_distance_m: float, person_ids: pd.DataFrame | None = None
+    summaries: pd.DataFrame,
+    merge_distance_m: float,
+    person_ids: pd.DataFrame | None = None,
+    concurrent_merge_distance_m: float | None = None,
 ) -> np.ndarray:
-    """Single-linkage groups of tracks whose positions lie within ``merge_distance_m``, and of tracks that
-    re-identification gave one person id: ``(N,)`` group labels."""
+    """Single-linkage groups of tracks whose positions lie within ``merge_distance_m`` (tracks seen together:
+    within ``concurrent_merge_distance_m`` when given), and of tracks that re-identification gave one person id:
+    ``(N,)`` group labels."""
     n = len(summaries)
     parent = np.arange(n)
 
@@ -193,6 +213,8 @@ def group_by_place(
     if n:
         d = np.linalg.norm(xy[:, None, :] - xy[None, :, :], axis=2)
         same = d <= merge_distance_m
+        if concurrent_merge_distance_m is not None and concurrent_merge_distance_m < merge_distance_m:
+            same &= ~concurrent_pairs(summaries) | (d <= concurrent_merge_distance_m)
         if person_ids is not None and not person_ids.empty:
             pid = summaries[["video", "track_id"]].merge(person_ids, on=["video", "track_id"], how="left")[
                 "person_id"
@@ -264,7 +286,7 @@ def build_candidates(
     tracks = eligible(summaries, params)
     if tracks.empty:
         return []
-    labels = group_by_place(tracks, params.merge_distance_m, person_ids)
+    labels = group_by_place(tracks, params.merge_distance_m, person_ids, params.concurrent_merge_distance_m)
     pad_ns = int(params.pad_s * NS)
     weights = np.array(
         [

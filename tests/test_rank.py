@@ -80,6 +80,38 @@ def test_group_by_place_is_single_linkage():
     assert labels[0] == labels[1] == labels[2] != labels[3]
 
 
+def test_tracks_seen_together_are_one_place_only_within_the_concurrent_distance():
+    s = pd.DataFrame(
+        {
+            "video": ["a", "a", "a", "b"],
+            "east_m": [0.0, 4.5, 1.5, -2.0],
+            "north_m": [0.0, 0.0, 0.0, 0.0],
+            # 0 and 1 seen together for 8 s; 2 together with 0 for 0.5 s (a hand-over); 3 in another video
+            "t_start_ns": [0, 2 * NS, int(9.5 * NS), 0],
+            "t_end_ns": [10 * NS, 20 * NS, 30 * NS, 10 * NS],
+        }
+    )
+    assert len(set(group_by_place(s, 6.0))) == 1  # by distance alone: one place
+    labels = group_by_place(s, 6.0, concurrent_merge_distance_m=2.0)
+    assert labels[0] == labels[2] == labels[3] != labels[1]  # 1 is another object seen beside 0 (and 2, 3)
+    labels = group_by_place(s, 6.0, concurrent_merge_distance_m=5.0)
+    assert len(set(labels)) == 1  # within the concurrent distance: one place again
+    walker_and_rock = group_by_place(s.iloc[:2], 6.0, concurrent_merge_distance_m=0.0)
+    assert walker_and_rock[0] != walker_and_rock[1]
+
+
+def test_the_concurrent_distance_reaches_the_candidates():
+    obs = pd.concat([_track("a", 1, 0, 80, 10, 10, seed=1), _track("a", 2, 0, 80, 14.0, 10, seed=2)])
+    cams, times = {"a": _cams(100)}, {"a": np.arange(100) * (NS // FPS)}
+    summaries = summarize_tracks(obs, cams, GeolocationParams())
+    merged = build_candidates(summaries, obs, cams, times, LocalFrame(46.5, 8.0), RankParams())
+    apart = build_candidates(
+        summaries, obs, cams, times, LocalFrame(46.5, 8.0), RankParams(concurrent_merge_distance_m=2.0)
+    )
+    assert [len(c.track_ids) for c in merged] == [2] and sorted(len(c.track_ids) for c in apart) == [1, 1]
+    assert sorted(round(c.east_m) for c in apart) == [10, 14]
+
+
 def _mission(scores):
     obs = pd.concat([_track("a", i + 1, 0, 40, 20.0 * i, 0, score=s, seed=i) for i, s in enumerate(scores)])
     cams = {"a": _cams(60)}
