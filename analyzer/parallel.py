@@ -42,18 +42,28 @@ class _RecordCollector(logging.Handler):
         self.records.append((record.name, record.levelno, record.getMessage()))
 
 
-def _task(args: tuple[Any, ...], log_level: int | None) -> tuple[VideoPart, list[tuple[str, int, str]]]:
-    """:func:`analyze_sortie` of ``args`` and, in a worker process (``log_level`` given), the package's log
-    records (logger, level, message) to re-log in the caller; threads share the caller's logging."""
+TaskResult = tuple[VideoPart | None, list[tuple[str, int, str]], Exception | None]
+
+
+def _task(args: tuple[Any, ...], log_level: int | None) -> TaskResult:
+    """:func:`analyze_sortie` of ``args``, the package's log records (logger, level, message) to re-log in the
+    caller when in a worker process (``log_level`` given; threads share the caller's logging), and the video's
+    error as a value: Dask then waits for every video, so no task still writes into the run's partial output
+    while the caller, raising, removes it."""
     if log_level is None:
-        return analyze_sortie(*args), []
+        try:
+            return analyze_sortie(*args), [], None
+        except Exception as exc:  # handed back, raised by the caller once all tasks are done
+            return None, [], exc
     handler = _RecordCollector(log_level)
     package_logger = logging.getLogger("analyzer")
     package_logger.handlers[:] = [handler]
     package_logger.setLevel(log_level)
     package_logger.propagate = False
     try:
-        return analyze_sortie(*args), handler.records
+        return analyze_sortie(*args), handler.records, None
+    except Exception as exc:
+        return None, handler.records, exc
     finally:
         package_logger.removeHandler(handler)
 
@@ -62,8 +72,8 @@ def analyze_in_parallel(
     tasks: list[tuple[Any, ...]], workers: int, scheduler: str = DEFAULT_SCHEDULER, progress: bool = False
 ) -> list[VideoPart]:
     """:func:`analyze_sortie` over ``tasks`` (its positional arguments, one tuple per video) with ``workers`` Dask
-    workers; the parts in ``tasks`` order. A video's error is raised as is (the first failing video in Dask's
-    order of completion). ``progress``: a bar of the videos done."""
+    workers; the parts in ``tasks`` order. A video's error is raised as is once every video's task has ended (the
+    first failing video in ``tasks`` order). ``progress``: a bar of the videos done."""
     if scheduler not in SCHEDULERS:
         raise ValueError(f"scheduler must be one of {SCHEDULERS}, got {scheduler!r}")
     import dask
@@ -73,10 +83,13 @@ def analyze_in_parallel(
     log.info("analysing %d videos with %d %s workers", len(delayed), workers, scheduler)
     with _videos_done_bar(progress, [t.key for t in delayed]):
         done = dask.compute(*delayed, scheduler=scheduler, num_workers=min(workers, len(delayed)))
-    for _, records in done:
+    for _, records, _ in done:
         for name, levelno, message in records:
             logging.getLogger(name).log(levelno, "%s", message)
-    return [part for part, _ in done]
+    for _, _, error in done:
+        if error is not None:
+            raise error
+    return [part for part, _, _ in done]
 
 
 @contextlib.contextmanager

@@ -120,3 +120,29 @@ def test_errors_come_back_from_a_worker_process_unchanged() -> None:
                   OutputError("out", "disk full"), ConfigError("detect.k", "unknown key", "p.toml")):  # fmt: skip
         back = pickle.loads(pickle.dumps(error))
         assert type(back) is type(error) and str(back) == str(error) and vars(back) == vars(error)
+
+
+def test_a_failing_video_is_raised_once_every_other_video_has_ended(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The run removes its partial output when a video fails: no other video may still be writing into it."""
+    import threading
+    import time
+
+    from analyzer.errors import VideoError
+
+    ended: list[str] = []
+    lock = threading.Lock()
+
+    def analyze(name: str, seconds: float, fails: bool) -> str:
+        time.sleep(seconds)
+        with lock:
+            ended.append(name)
+        if fails:
+            raise VideoError(name, "cannot be opened as video")
+        return name
+
+    monkeypatch.setattr(parallel, "analyze_sortie", analyze)
+    tasks = [("a.mp4", 0.6, False), ("b.mp4", 0.0, True), ("c.mp4", 0.0, True)]
+    with pytest.raises(VideoError, match="b.mp4"):  # the first failing video in the mission's order
+        parallel.analyze_in_parallel(tasks, workers=3, scheduler="threads")
+    assert sorted(ended) == ["a.mp4", "b.mp4", "c.mp4"]  # the slow video had ended before the error came back
+    assert parallel.analyze_in_parallel([("a.mp4", 0.0, False)], 2, scheduler="threads") == ["a.mp4"]
