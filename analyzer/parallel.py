@@ -50,22 +50,20 @@ def _task(args: tuple[Any, ...], log_level: int | None) -> TaskResult:
     caller when in a worker process (``log_level`` given; threads share the caller's logging), and the video's
     error as a value: Dask then waits for every video, so no task still writes into the run's partial output
     while the caller, raising, removes it."""
-    if log_level is None:
-        try:
-            return analyze_sortie(*args), [], None
-        except Exception as exc:  # handed back, raised by the caller once all tasks are done
-            return None, [], exc
-    handler = _RecordCollector(log_level)
+    handler = _RecordCollector(log_level) if log_level is not None else None
     package_logger = logging.getLogger("analyzer")
-    package_logger.handlers[:] = [handler]
-    package_logger.setLevel(log_level)
-    package_logger.propagate = False
+    if handler is not None:
+        package_logger.handlers[:] = [handler]
+        package_logger.setLevel(handler.level)
+        package_logger.propagate = False
+    records = handler.records if handler is not None else []
     try:
-        return analyze_sortie(*args), handler.records, None
-    except Exception as exc:
-        return None, handler.records, exc
+        return analyze_sortie(*args), records, None
+    except Exception as exc:  # handed back, raised by the caller once all tasks are done
+        return None, records, exc
     finally:
-        package_logger.removeHandler(handler)
+        if handler is not None:
+            package_logger.removeHandler(handler)
 
 
 def analyze_in_parallel(

@@ -370,8 +370,6 @@ def render_video_media(
                     if k < len(times) and times[k, 0] == first:
                         reader.expected_ns[first] = int(times[k, 1])  # the seek's check
                     for index, t_s, image in reader.read_span(first, last, wanted if frame_step > 1 else None):
-                        if frame_step > 1 and not wanted(index):
-                            continue
                         for job in members:
                             if job.first <= index <= job.last:
                                 _feed(job, index, t_s, image, out, tracks, fmt, index % frame_step == 0)

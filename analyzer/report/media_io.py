@@ -334,8 +334,8 @@ class SpanReader:
     def read_span(
         self, first: int, last: int, wanted: Callable[[int], bool] | None = None
     ) -> Iterator[tuple[int, float, np.ndarray]]:
-        """The frames ``first..last``; where ``wanted`` says no for an index of a video file, the frame is decoded
-        (the stream needs it) but neither converted nor yielded."""
+        """The frames ``first..last``; where ``wanted`` says no for an index, the frame is not yielded (in a video
+        file it is decoded, the stream needs it, but not converted)."""
         if last < first:
             return
         if self._source is not None:
@@ -352,7 +352,8 @@ class SpanReader:
         ok, image = self._seek(first)
         index = first
         while ok and image is not None and index <= last:
-            yield index, self._cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0, to_bgr(image)
+            if wanted is None or wanted(index):
+                yield index, self._cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0, to_bgr(image)
             index += 1
             while index <= last and wanted is not None and not wanted(index):
                 if not self._cap.grab():  # decoded, not converted: a frame nobody asked for
