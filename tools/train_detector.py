@@ -181,9 +181,10 @@ def build_targets(
     for x0, y0, x1, y1 in ignores / STRIDE:
         valid[max(int(y0), 0) : max(int(math.ceil(y1)), 0), max(int(x0), 0) : max(int(math.ceil(x1)), 0)] = 0.0
     neg_weight = np.ones((h, w), np.float32)
-    for x0, y0, x1, y1 in (hard if hard is not None and hard_weight != 1.0 else np.zeros((0, 4))) / STRIDE:
-        cells = neg_weight[max(int(y0), 0) : max(int(math.ceil(y1)), 0), max(int(x0), 0) : max(int(math.ceil(x1)), 0)]
-        cells[...] = np.maximum(cells, hard_weight)
+    if hard is not None and hard_weight != 1.0:
+        for x0, y0, x1, y1 in hard / STRIDE:
+            region = neg_weight[max(int(y0), 0) : max(int(math.ceil(y1)), 0), max(int(x0), 0) : max(int(math.ceil(x1)), 0)]
+            np.maximum(region, hard_weight, out=region)
     yy, xx = np.mgrid[0:h, 0:w]
     cells = boxes / STRIDE
     order = np.arange(len(cells))
@@ -256,15 +257,10 @@ def augment(
 ):
     """Scale jitter (altitude), random crop, flips, gain/offset and noise; boxes follow the geometry. With ``hard``
     (hard-negative boxes) the clipped, flipped hard boxes are returned as a fifth value."""
-    n_ign = len(ignores)
-    if hard is not None:  # hard negatives follow the ignores' geometry; split off again below
-        ignores = np.concatenate([ignores.reshape(-1, 4), hard.reshape(-1, 4)])
     scale = math.exp(rng.uniform(math.log(SCALE_JITTER[0]), math.log(SCALE_JITTER[1])))
     h0, w0 = img.shape
     img = cv2.resize(img, (round(w0 * scale), round(h0 * scale)), interpolation=cv2.INTER_LINEAR)
     sx, sy = img.shape[1] / w0, img.shape[0] / h0
-    boxes = boxes * np.array([sx, sy, sx, sy], np.float32)
-    ignores = ignores * np.array([sx, sy, sx, sy], np.float32)
     ch, cw = crop_hw
     pad_h, pad_w = max(ch - img.shape[0], 0), max(cw - img.shape[1], 0)
     if pad_h or pad_w:
@@ -273,7 +269,9 @@ def augment(
     x0 = int(rng.integers(0, img.shape[1] - cw + 1))
     img = img[y0 : y0 + ch, x0 : x0 + cw]
     shift = np.array([x0, y0, x0, y0], np.float32)
-    boxes, ignores = boxes - shift, ignores - shift
+    stretch = np.array([sx, sy, sx, sy], np.float32)
+    extra = [hard.reshape(-1, 4)] if hard is not None else []
+    boxes, ignores, *extra = [r * stretch - shift for r in (boxes, ignores, *extra)]
     clip = np.array([cw, ch, cw, ch], np.float32)
     kept = []
     for b in boxes:
@@ -282,26 +280,19 @@ def augment(
         kept.append(area_c >= 0.5 * area and area_c > 0)
     kept = np.asarray(kept, bool)
     cut = boxes[~kept]  # mostly cut off by the crop: neither positive nor negative
-    boxes = np.clip(boxes[kept], 0, clip)
-    hard_out = np.clip(ignores[n_ign:], 0, clip).reshape(-1, 4) if hard is not None else None
-    ignores = np.concatenate([np.clip(ignores[:n_ign], 0, clip), np.clip(cut, 0, clip)]).reshape(-1, 4)
-    if hard_out is not None:  # flipped below with the ignores, then split off
-        ignores = np.concatenate([ignores, hard_out])
-        n_ign = len(ignores) - len(hard_out)
+    regions = [boxes[kept], np.concatenate([ignores, cut]), *extra]
+    regions = [np.clip(r, 0, clip).reshape(-1, 4) for r in regions]
     if rng.random() < 0.5:
         img = img[:, ::-1]
-        boxes = np.stack([cw - boxes[:, 2], boxes[:, 1], cw - boxes[:, 0], boxes[:, 3]], 1).reshape(-1, 4)
-        ignores = np.stack([cw - ignores[:, 2], ignores[:, 1], cw - ignores[:, 0], ignores[:, 3]], 1).reshape(-1, 4)
+        regions = [np.stack([cw - r[:, 2], r[:, 1], cw - r[:, 0], r[:, 3]], 1).reshape(-1, 4) for r in regions]
     if rng.random() < 0.5:
         img = img[::-1, :]
-        boxes = np.stack([boxes[:, 0], ch - boxes[:, 3], boxes[:, 2], ch - boxes[:, 1]], 1).reshape(-1, 4)
-        ignores = np.stack([ignores[:, 0], ch - ignores[:, 3], ignores[:, 2], ch - ignores[:, 1]], 1).reshape(-1, 4)
+        regions = [np.stack([r[:, 0], ch - r[:, 3], r[:, 2], ch - r[:, 1]], 1).reshape(-1, 4) for r in regions]
     out = img.astype(np.float32) * rng.uniform(*CONTRAST_JITTER)
     out += rng.uniform(-BRIGHTNESS_JITTER, BRIGHTNESS_JITTER)
     out += rng.normal(0.0, rng.uniform(0, NOISE_STD_MAX), out.shape).astype(np.float32)
-    if hard is not None:
-        return np.clip(out, 0, 255), boxes, kept, ignores[:n_ign], ignores[n_ign:]
-    return np.clip(out, 0, 255), boxes, kept, ignores
+    boxes, ignores, *extra = regions
+    return (np.clip(out, 0, 255), boxes, kept, ignores, *extra)
 
 
 def make_batch(data: HitUavSet, indices: np.ndarray, crop_hw, rng, n_classes, min_radius=0, box_radius=0,
