@@ -183,8 +183,9 @@ def build_targets(
     neg_weight = np.ones((h, w), np.float32)
     if hard is not None and hard_weight != 1.0:
         for x0, y0, x1, y1 in hard / STRIDE:
-            region = neg_weight[max(int(y0), 0) : max(int(math.ceil(y1)), 0), max(int(x0), 0) : max(int(math.ceil(x1)), 0)]
-            np.maximum(region, hard_weight, out=region)
+            rows = slice(max(int(y0), 0), max(int(math.ceil(y1)), 0))
+            cols = slice(max(int(x0), 0), max(int(math.ceil(x1)), 0))
+            np.maximum(neg_weight[rows, cols], hard_weight, out=neg_weight[rows, cols])
     yy, xx = np.mgrid[0:h, 0:w]
     cells = boxes / STRIDE
     order = np.arange(len(cells))
