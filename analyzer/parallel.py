@@ -25,6 +25,7 @@ import logging
 from collections.abc import Iterator
 from typing import Any
 
+from analyzer import cpu
 from analyzer.pipeline import VideoPart, analyze_sortie
 
 log = logging.getLogger(__name__)
@@ -79,8 +80,9 @@ def analyze_in_parallel(
     level = logging.getLogger("analyzer").getEffectiveLevel() if scheduler == "processes" else None
     delayed = [dask.delayed(_task, pure=False)(args, level) for args in tasks]
     log.info("analysing %d videos with %d %s workers", len(delayed), workers, scheduler)
-    with _videos_done_bar(progress, [t.key for t in delayed]):
-        done = dask.compute(*delayed, scheduler=scheduler, num_workers=min(workers, len(delayed)))
+    n = min(workers, len(delayed))
+    with cpu.sharing(n), _videos_done_bar(progress, [t.key for t in delayed]):
+        done = dask.compute(*delayed, scheduler=scheduler, num_workers=n)
     for _, records, _ in done:
         for name, levelno, message in records:
             logging.getLogger(name).log(levelno, "%s", message)

@@ -23,7 +23,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from analyzer import __version__
+from analyzer import __version__, cpu
 from analyzer.batch.discover import Mission
 from analyzer.config import PipelineConfig
 
@@ -195,7 +195,8 @@ def pool_runner(workers: int) -> Runner:
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
         ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(min(workers, len(tasks)), mp_context=ctx, initializer=worker_init) as pool:
+        n = min(workers, len(tasks))
+        with cpu.sharing(n), ProcessPoolExecutor(n, mp_context=ctx, initializer=worker_init) as pool:
             futures = {pool.submit(run_one, t): t for t in tasks}
             try:
                 for fut in as_completed(futures):

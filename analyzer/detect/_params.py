@@ -132,7 +132,7 @@ class OnnxParams(DetectorParams):
     pad_value: float = param(114.0)
     strides: tuple[int, ...] = param((8, 16, 32), lo=1, min_length=1)
     class_map: dict[str, int] | None = param(None, doc="{model index = class id}; none: identity")
-    threads: int = param(2, lo=1)
+    threads: int = param(0, lo=0, doc="model threads; 0: the cores, shared between concurrent runs (analyzer.cpu)")
     measure_contrast: bool = param(True)
 
     def check(self, key: str) -> None:

@@ -35,6 +35,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from analyzer.cpu import compute_threads
 from analyzer.detect._params import ONNX_FORMATS, OnnxParams
 from analyzer.detect.base import FrameContext
 from analyzer.errors import ConfigError, ModelError
@@ -48,6 +49,7 @@ FORMATS = ONNX_FORMATS
 PROBE_FRAME_WH = (640, 512)  # frame size used to guess the output format of a dynamic-size model
 CONTRAST_RING_FRACTION = 0.5  # ring width as a fraction of the box's larger side
 CONTRAST_RING_MIN_PX = 2
+
 
 def build(params: OnnxParams | dict[str, Any] | None, key: str = "detect") -> OnnxDetector:
     """From the parsed ``type = "onnx"`` parameters (or the table, parsed here; keys: :class:`OnnxParams`)."""
@@ -92,13 +94,14 @@ class OnnxDetector:
         pad_value: float = 114.0,
         strides: tuple[int, ...] = (8, 16, 32),
         class_map: dict[int, int] | None = None,
-        threads: int = 2,
+        threads: int = 0,
         measure_contrast: bool = True,
     ) -> None:
         import onnxruntime as ort
 
         options = ort.SessionOptions()
-        options.intra_op_num_threads = threads
+        self.threads = threads or compute_threads()  # 0: auto
+        options.intra_op_num_threads = self.threads
         options.inter_op_num_threads = 1
         options.log_severity_level = 3
         # No busy-waiting between runs: the pipeline decodes, tracks and writes between model passes on the same
@@ -123,6 +126,7 @@ class OnnxDetector:
         self.format = fmt if fmt != "auto" else meta.get("format", "auto")
         self.class_names: list[str] = json.loads(meta["classes"]) if "classes" in meta else []
         self.name = f"onnx:{Path(model_path).name}"
+        log.debug("%s: %d threads", self.name, self.threads)
         self.model_path = Path(model_path)
         self.score_threshold = score_threshold
         self.nms_iou = nms_iou

@@ -23,6 +23,7 @@ from typing import Any, Protocol, runtime_checkable
 import cv2
 import numpy as np
 
+from analyzer.cpu import compute_threads
 from analyzer.errors import ConfigError, ModelError
 from analyzer.registry import Registry
 from analyzer.reid import params as p
@@ -270,7 +271,9 @@ class OnnxDescriptor:
             raise ModelError("the onnx descriptor needs onnxruntime (pip install onnxruntime)") from exc
         self.path = str(path)
         try:
-            self._session = ort.InferenceSession(self.path, providers=["CPUExecutionProvider"])
+            options = ort.SessionOptions()
+            options.intra_op_num_threads = compute_threads()
+            self._session = ort.InferenceSession(self.path, options, providers=["CPUExecutionProvider"])
         except Exception as exc:  # onnxruntime raises its own untyped errors
             raise ModelError(f"{self.path}: cannot load ONNX model: {exc}") from exc
         inp = self._session.get_inputs()[0]

@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from analyzer.cli import main
+from analyzer.cpu import compute_threads
 
 from .conftest import GOOD, make_archive
 
@@ -97,6 +98,8 @@ def test_dask_local_cluster_matches_sequential_runs(
     ) as cluster:
         address = cluster.scheduler_address
         rc = main(["batch", str(archive), "--out", str(out), "--pipeline", str(pipeline), "--scheduler", address])
+        with distributed.Client(address) as client:  # a Dask worker's model gets one thread (its nanny's env)
+            assert client.submit(compute_threads, pure=False).result() == 1
     _check_batch(out, capsys, rc)
     _assert_same_as_sequential(out, sequential)
 

@@ -146,7 +146,7 @@ def test_ring_contrast_of_a_warm_square():
         ({"input_size": [640]}, "detect.input_size"),
         ({"class_map": {"person": 0}}, "detect.class_map"),
         ({"model": "/nonexistent/model.onnx"}, "detect.model"),
-        ({"threads": 0}, "detect.threads"),
+        ({"threads": -1}, "detect.threads"),
     ],
 )
 def test_config_errors_name_the_key(params, key):
