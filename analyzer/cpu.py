@@ -7,9 +7,10 @@ When several runs share the machine (``batch --workers N``, ``run --workers N``)
 ``cores // N`` threads (at least one) by setting ``OMP_NUM_THREADS`` for the duration, so the worker processes it
 starts inherit it and the worker threads read it; a value the user exported is left as it is.
 
-Measured (benchmarks/bench_batch.py's 6 missions of 10 s, sar-default with clips off, the 2-core machine): one
-worker 17.5 s with 2 model threads; two workers 15.3 s with 2 threads each (what a fixed ``threads = 2`` gave),
-13.5 s with 1 each (docs/measurements/batch-bench.txt).
+Measured on the 2-core machine (6 missions of 10 s, sar-default without clips, 3 interleaved rounds;
+docs/measurements/batch-bench.txt): a run alone is 1.16x faster with its model on 2 threads than on 1; two
+workers take the same time with 1 or 2 model threads each (ONNX Runtime does not busy-wait). The rule is for
+machines with more cores, where a fixed count either leaves cores idle or oversubscribes them.
 """
 
 from __future__ import annotations

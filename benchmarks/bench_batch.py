@@ -30,6 +30,11 @@ from pathlib import Path
 
 CACHE = Path(__file__).resolve().parent / ".cache"
 CLI = [sys.executable, "-m", "analyzer"]
+# The environment the timed commands get: this process's at import. Starting a distributed.LocalCluster sets
+# OMP_NUM_THREADS=1 in its parent's os.environ (its nanny's pre-spawn environment), which every later subprocess
+# would inherit: the local configurations then ran with single-threaded numpy and model (before 2026-12-18 the
+# in-process baseline of this benchmark was measured that way).
+ENVIRONMENT = dict(os.environ)
 
 
 def ensure_archive(missions: int, duration: float) -> Path:
@@ -53,7 +58,7 @@ def timed_batch(archive: Path, out: Path, extra: list[str], pipeline: str | None
     if pipeline:
         cmd += ["--pipeline", pipeline]
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=ENVIRONMENT)
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         raise SystemExit(f"batch failed ({proc.returncode}): {proc.stderr.strip()}")

@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -88,8 +89,23 @@ def test_process_pool_matches_sequential_runs(
     assert rc == 3 and doc["skipped"] == ["a", "c__d"] and doc["failed"] == ["b-bad"] and doc["ran"] == []
 
 
+@pytest.fixture
+def environment_kept() -> Iterator[None]:
+    """Starting a LocalCluster sets OMP_NUM_THREADS=1 in this process (its nanny's pre-spawn environment): undone
+    after the test, so later tests' models keep their threads."""
+    before = dict(os.environ)
+    yield
+    os.environ.clear()
+    os.environ.update(before)
+
+
 def test_dask_local_cluster_matches_sequential_runs(
-    archive: Path, pipeline: Path, sequential: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    archive: Path,
+    pipeline: Path,
+    sequential: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    environment_kept: None,
 ) -> None:
     distributed = pytest.importorskip("distributed")
     out = tmp_path / "out"
