@@ -54,9 +54,7 @@ class RankParams(Params):
     min_located_frames: int = param(5, lo=0)
     merge_distance_m: float = param(6.0, lo=0.0)
     concurrent_merge_distance_m: float | None = param(
-        None,
-        lo=0.0,
-        doc="tracks seen together (> 1 s, one video) are one place only this close; none: merge_distance_m",
+        None, lo=0.0, doc="tracks seen together (> 1 s, one video) are one place only this close; none: merge_distance_m"
     )
     pad_s: float = param(2.0, lo=0.0)
     persistence_scale_s: float = param(3.0, lo=0.0, lo_open=True)
@@ -74,9 +72,6 @@ class RankParams(Params):
     # warm clutter (sun-warmed rocks) does not crowd the list.
     min_relative_evidence: float = param(0.0, lo=0.0, hi=1.0)
     reference_quantile: float = param(0.9, lo=0.0, hi=1.0)
-    position_min_relative_score: float = param(
-        0.0, lo=0.0, hi=1.0, doc="a place's position from its tracks scoring >= this x its best track's; 0: all"
-    )
 
     @classmethod
     def from_table(cls, table: Any, key: str = "rank") -> RankParams:
@@ -221,7 +216,9 @@ def group_by_place(
         if concurrent_merge_distance_m is not None and concurrent_merge_distance_m < merge_distance_m:
             same &= ~concurrent_pairs(summaries) | (d <= concurrent_merge_distance_m)
         if person_ids is not None and not person_ids.empty:
-            pid = summaries[["video", "track_id"]].merge(person_ids, on=["video", "track_id"], how="left")["person_id"]
+            pid = summaries[["video", "track_id"]].merge(person_ids, on=["video", "track_id"], how="left")[
+                "person_id"
+            ]
             p = pid.to_numpy(np.float64)
             same |= (p[:, None] == p[None, :]) & np.isfinite(p)[:, None]
         for i, j in zip(*np.nonzero(np.triu(same, k=1)), strict=True):
@@ -271,17 +268,6 @@ def place_estimate(members: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
     return center, place_covariance(inv_var, xy, cov, shared, np.stack(rho))
 
 
-def positioning_members(members: pd.DataFrame, min_relative_score: float) -> pd.DataFrame:
-    """The tracks of a place that give its position: those whose mean detection score is at least
-    ``min_relative_score`` x the best member's (a walker's track, not the warm rock merged with it); all if 0."""
-    if min_relative_score <= 0 or len(members) < 2:
-        return members
-    scores = members["mean_score"].to_numpy(np.float64)
-    if not np.isfinite(scores).any():
-        return members
-    return members[scores >= min_relative_score * np.nanmax(scores)]
-
-
 def build_candidates(
     summaries: pd.DataFrame,
     observations: pd.DataFrame,
@@ -313,11 +299,13 @@ def build_candidates(
     drafts: list[dict[str, Any]] = []
     for label in np.unique(labels):
         members = tracks[labels == label]
-        center, cov = place_estimate(positioning_members(members, params.position_min_relative_score))
+        center, cov = place_estimate(members)
         ellipse = Ellipse95.of(cov)
         keys = set(zip(members["video"], members["track_id"], strict=True))
         member_obs = observations[
-            pd.Series(list(zip(observations["video"], observations["track_id"], strict=True))).isin(keys).to_numpy()
+            pd.Series(list(zip(observations["video"], observations["track_id"], strict=True)))
+            .isin(keys)
+            .to_numpy()
             & observations["matched"].to_numpy()
         ]
         cams = np.concatenate(
@@ -331,7 +319,9 @@ def build_candidates(
         by_video = members.groupby("video")["n_matched"].sum()
         video = str(by_video.idxmax())
         in_video = members[members["video"] == video]
-        spans = _merged_spans(in_video["t_start_ns"].to_numpy() - pad_ns, in_video["t_end_ns"].to_numpy() + pad_ns)
+        spans = _merged_spans(
+            in_video["t_start_ns"].to_numpy() - pad_ns, in_video["t_end_ns"].to_numpy() + pad_ns
+        )
         t0, t1 = max(spans, key=lambda s: s[1] - s[0])
         times = frame_times_ns[video]
         f0 = int(np.searchsorted(times, t0, side="left"))
@@ -346,7 +336,9 @@ def build_candidates(
                 1.0 - np.exp(-seen_s / params.persistence_scale_s),
                 1.0 - np.exp(-max(n_views - 1, 0) / params.viewpoint_scale),
                 confidence,
-                0.5 if not np.isfinite(mean_contrast) else 1.0 - np.exp(-max(mean_contrast, 0) / params.contrast_scale),
+                0.5
+                if not np.isfinite(mean_contrast)
+                else 1.0 - np.exp(-max(mean_contrast, 0) / params.contrast_scale),
             ]
         )
         factor = 1.0

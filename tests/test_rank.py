@@ -35,7 +35,9 @@ def _track(video, tid, f0, n, east, north, score=0.8, contrast=30.0, confirmed=T
 
 def _cams(n_frames):
     f = np.arange(n_frames)
-    return pd.DataFrame({"east_m": f * 0.5 - 50, "north_m": -20.0, "up_m": 50.0}, index=pd.Index(f, name="frame"))
+    return pd.DataFrame(
+        {"east_m": f * 0.5 - 50, "north_m": -20.0, "up_m": 50.0}, index=pd.Index(f, name="frame")
+    )
 
 
 def test_ranking_prefers_persistent_confident_tracks_and_merges_one_place():
@@ -66,7 +68,10 @@ def test_min_track_duration_and_score_threshold():
     obs = _track("a", 1, 0, 5, 0, 0)  # 0.4 s
     cams = {"a": _cams(10)}
     s = summarize_tracks(obs, cams, GeolocationParams())
-    assert build_candidates(s, obs, cams, {"a": np.arange(10) * (NS // FPS)}, LocalFrame(0, 0), RankParams()) == []
+    assert (
+        build_candidates(s, obs, cams, {"a": np.arange(10) * (NS // FPS)}, LocalFrame(0, 0), RankParams())
+        == []
+    )
 
 
 def test_group_by_place_is_single_linkage():
@@ -129,18 +134,3 @@ def test_relative_evidence_keeps_faint_persons_of_a_faint_sortie_and_drops_faint
     assert (low["relative_evidence"] < 0.5).all()
     # Off by default: every persistent track is a candidate.
     assert len(build_candidates(clear, obs, cams, times, LocalFrame(46.5, 8.0), RankParams())) == 5
-
-
-def test_a_place_can_take_its_position_from_its_strongest_tracks():
-    # a walker's track (score 0.8) merged with a warm rock's (0.3) 4 m away, both precise
-    obs = pd.concat(
-        [_track("a", 1, 0, 80, 10, 10, score=0.8, seed=1), _track("a", 2, 0, 80, 14.0, 10, score=0.3, seed=2)]
-    )
-    cams, times = {"a": _cams(100)}, {"a": np.arange(100) * (NS // FPS)}
-    summaries = summarize_tracks(obs, cams, GeolocationParams())
-    local = LocalFrame(46.5, 8.0)
-    (mean,) = build_candidates(summaries, obs, cams, times, local, RankParams())
-    (strong,) = build_candidates(summaries, obs, cams, times, local, RankParams(position_min_relative_score=0.8))
-    assert 11 < mean.east_m < 13  # between them
-    assert abs(strong.east_m - 10) < 0.3 and set(strong.track_ids) == {1, 2}  # still one place, at the walker
-    assert strong.score == mean.score  # the evidence is the place's, whatever gives its position
