@@ -64,16 +64,9 @@ class PipelineParams(Params):
     description: str = param("")
     frame_stride: int = param(1, lo=1, doc="analyse every Nth frame (the tracker steps by the real time between them)")
     analysis_fps: float = param(
-        0.0,
-        lo=0.0,
-        hi=1000.0,
+        0.0, lo=0.0, hi=1000.0,
         doc="analyse about this many frames per second of video (stride = round(video fps / analysis_fps), at least "
         "1); 0: every frame_stride-th frame",
-    )
-    detect_ahead: bool = param(
-        True,
-        doc="detect the next frame on a thread of its own while this one is tracked (same outputs); false for "
-        "a detector plugin that must run on the calling thread",
     )
 
     def check(self, key: str) -> None:
@@ -217,7 +210,9 @@ def validate_tables(tables: dict[str, Any], source: str | Path) -> None:
         key = _schema_key(err)
         if err.validator == "additionalProperties":
             extra = sorted(set(err.instance) - set(err.schema.get("properties", {})))
-            key = ".".join([k for k in (key if key != "pipeline" else "",) if k] + [extra[0]]) if extra else key
+            key = (
+                ".".join([k for k in (key if key != "pipeline" else "",) if k] + [extra[0]]) if extra else key
+            )
             raise ConfigError(key, "unknown key", source)
         if err.validator == "required":  # most often a table given without the keys it had in sar-default
             raise ConfigError(key, f"{err.message} (a table in a pipeline file replaces sar-default's whole)", source)
@@ -239,7 +234,9 @@ def resolve_pipeline_path(spec: str | Path | None) -> Path:
     return named
 
 
-def load_pipeline(spec: str | Path | None = None, overrides: dict[str, dict[str, Any]] | None = None) -> PipelineConfig:
+def load_pipeline(
+    spec: str | Path | None = None, overrides: dict[str, dict[str, Any]] | None = None
+) -> PipelineConfig:
     """Load, merge over the default pipeline, apply CLI overrides (table -> key -> value), validate."""
     path = resolve_pipeline_path(spec)
     default_path = package_dir("pipelines") / f"{DEFAULT_PIPELINE}.toml"

@@ -12,7 +12,6 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -231,7 +230,6 @@ class VideoStages:
     report_threshold: float | None  # ByteTrack/boosting see detections below it; the run reports those above
     target_height_m: float
     frame_stride: int
-    detect_ahead: bool = True
 
 
 def build_stages(cfg: PipelineConfig, video_fps: float | None = None) -> VideoStages:
@@ -249,73 +247,42 @@ def build_stages(cfg: PipelineConfig, video_fps: float | None = None) -> VideoSt
         report_threshold=report_threshold,
         target_height_m=cfg.params("geolocate").target_height_m,
         frame_stride=cfg.params("pipeline").stride_for(video_fps),
-        detect_ahead=cfg.params("pipeline").detect_ahead,
     )
 
 
-def _frame_context(frame: Any, prep: PreparedVideo, stages: VideoStages, clock: StageClock) -> FrameContext:
-    """Preprocess one decoded frame into what the detector and the tracker see."""
-    t0 = time.perf_counter()
-    image8 = stages.preprocess(frame.image)
-    clock.add("preprocess", time.perf_counter() - t0)
-    i = frame.index
-    return FrameContext(
-        index=i,
-        t_ns=int(prep.frame_times_ns[i]),
-        image8=image8,
-        raw=frame.image,
-        view=prep.views[i],
-        temperature_c=prep.temperature_c,
-    )
-
-
-class _Inline:
-    """The executor interface on the calling thread: ``submit`` runs the call at once (``detect_ahead = false``)."""
-
-    def __enter__(self) -> _Inline:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        return None
-
-    def submit(self, fn: Callable[..., Any], *args: Any) -> Future:
-        future: Future = Future()
-        try:
-            future.set_result(fn(*args))
-        except Exception as exc:  # raised where the result is read, as a thread's error would be
-            future.set_exception(exc)
-        return future
-
-
-def _detect_timed(detector: Any, ctx: FrameContext) -> tuple[Any, float]:
-    t0 = time.perf_counter()
-    dets = detector.detect(ctx)
-    return dets, time.perf_counter() - t0
-
-
-def _finish_frame(
-    ctx: FrameContext,
-    detected: Future,
-    video: str,
+def _analyse_frame(
+    frame: Any,
+    prep: PreparedVideo,
     stages: VideoStages,
     writers: Any,
     local: LocalFrame,
     clock: StageClock,
     frame_hook: Callable[[FrameContext, Any], None] | None,
 ) -> None:
-    """Track, geolocate and write one frame once its detections are in."""
+    """Preprocess, detect, track, geolocate and write one frame."""
     from analyzer.track.feed import reported
 
     pc = time.perf_counter
-    dets, dt = detected.result()
-    clock.add("detect", dt)
+    i = frame.index
+    view = prep.views[i]
+    t0 = pc()
+    image8 = stages.preprocess(frame.image)
+    t1 = pc()
+    ctx = FrameContext(
+        index=i,
+        t_ns=int(prep.frame_times_ns[i]),
+        image8=image8,
+        raw=frame.image,
+        view=view,
+        temperature_c=prep.temperature_c,
+    )
+    dets = stages.detector.detect(ctx)
     t2 = pc()
     states = stages.tracker.update(dets, ctx)
     if stages.report_threshold is not None:
         dets, states = reported(dets, states, stages.report_threshold)
     t3 = pc()
     det_ground = track_ground = track_latlon = None
-    view = ctx.view
     if view is not None and len(dets):
         det_ground = view.pixels_to_ground(dets.centers_px, stages.target_height_m)
     if view is not None and len(states):
@@ -323,11 +290,13 @@ def _finish_frame(
         track_ground = view.pixels_to_ground(centers, stages.target_height_m)
         track_latlon = local.to_wgs84(track_ground[:, 0], track_ground[:, 1])[:, :2]
     t4 = pc()
-    writers.detections.write(video, ctx.index, ctx.t_ns, dets, det_ground)
-    writers.tracks.write(video, ctx.index, ctx.t_ns, states, track_ground, track_latlon)
+    writers.detections.write(prep.name, i, ctx.t_ns, dets, det_ground)
+    writers.tracks.write(prep.name, i, ctx.t_ns, states, track_ground, track_latlon)
     if frame_hook is not None:
         frame_hook(ctx, states)
     t5 = pc()
+    clock.add("preprocess", t1 - t0)
+    clock.add("detect", t2 - t1)
     clock.add("track", t3 - t2)
     clock.add("geolocate", t4 - t3)
     clock.add("write", t5 - t4)
@@ -344,13 +313,7 @@ def run_frames(
     progress: bool = False,
 ) -> tuple[int, int]:
     """The frame loop; returns (frames analysed, frames skipped for want of a pose). Frames left out by the
-    stride or for want of a pose are not converted at all (``source.frames``); nothing downstream reads them.
-
-    Detection runs one frame ahead on a thread of its own: while frame k is tracked, geolocated and written here,
-    frame k + 1 (decoded and preprocessed first) is being detected (the model and OpenCV release the GIL). The
-    detector still sees the frames one at a time and in order, the tracker gets the same detections in the same
-    order: the outputs are those of the plain loop (``[pipeline] detect_ahead = false``;
-    tests/test_detect_ahead.py)."""
+    stride or for want of a pose are not converted at all (``source.frames``); nothing downstream reads them."""
     n_views, covered, stride = len(prep.views), prep.covered, stages.frame_stride
     uncovered = 0
 
@@ -368,18 +331,9 @@ def run_frames(
         total = int(np.count_nonzero(covered[::stride]))
         frames = tqdm(frames, total=total, unit="frame", desc=prep.name, leave=False)
     n_done = 0
-    pending: tuple[FrameContext, Future] | None = None
-    with ThreadPoolExecutor(1, thread_name_prefix="detect") if stages.detect_ahead else _Inline() as detect_ahead:
-        for frame in frames:
-            ctx = _frame_context(frame, prep, stages, clock)
-            detected = detect_ahead.submit(_detect_timed, stages.detector, ctx)
-            if pending is not None:
-                _finish_frame(*pending, prep.name, stages, writers, local, clock, frame_hook)
-                n_done += 1
-            pending = (ctx, detected)
-        if pending is not None:
-            _finish_frame(*pending, prep.name, stages, writers, local, clock, frame_hook)
-            n_done += 1
+    for frame in frames:
+        _analyse_frame(frame, prep, stages, writers, local, clock, frame_hook)
+        n_done += 1
     clock.frames += n_done
     return n_done, uncovered
 
@@ -405,7 +359,9 @@ def video_stats(prep: PreparedVideo, frame_stride: int, n_done: int, skipped: in
         },
         "log": prep.log_name,
         "log_format": prep.log_format,
-        "pose_flags": {flag.name.lower(): int(((flags & int(flag)) != 0).sum()) for flag in PoseFlag if flag.value},
+        "pose_flags": {
+            flag.name.lower(): int(((flags & int(flag)) != 0).sum()) for flag in PoseFlag if flag.value
+        },
         "assumptions": _assumptions(prep.poses) + list(prep.geo_notes),
         "telemetry": prep.telemetry,
     }
