@@ -2,7 +2,8 @@
 
 ``[detect.scorer] threads = 0`` (auto, as the shipped pipelines set it) asks :func:`compute_threads`:
 ``OMP_NUM_THREADS`` when it is set — Dask's worker processes get 1 from their nanny
-(``distributed.nanny.pre-spawn-environ``), and a user may export it — else the cores this process may run on.
+(``distributed.nanny.pre-spawn-environ``), and a user may export it — else the cores this process may run on
+(its CPU affinity, within a container's CPU quota).
 When several runs share the machine (``batch --workers N``, ``run --workers N``), :func:`sharing` gives each
 ``cores // N`` threads (at least one) by setting ``OMP_NUM_THREADS`` for the duration, so the worker processes it
 starts inherit it and the worker threads read it; a value the user exported is left as it is.
@@ -16,18 +17,45 @@ machines with more cores, where a fixed count either leaves cores idle or oversu
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 from collections.abc import Iterator
+from pathlib import Path
 
 ENV = "OMP_NUM_THREADS"
 
 
+CGROUP_QUOTA_FILES = (
+    (Path("/sys/fs/cgroup/cpu.max"), None),  # cgroup v2: "QUOTA PERIOD" or "max PERIOD"
+    (Path("/sys/fs/cgroup/cpu/cpu.cfs_quota_us"), Path("/sys/fs/cgroup/cpu/cpu.cfs_period_us")),  # v1; -1: none
+)
+
+
+def cgroup_cpu_limit(files: tuple[tuple[Path, Path | None], ...] = CGROUP_QUOTA_FILES) -> int | None:
+    """The CPUs a container's CFS quota allows (``docker run --cpus 2``: 2, rounded up), or None when unlimited
+    or unreadable. A quota is not visible in the CPU affinity, and threads beyond it only wait for their turn."""
+    for quota_file, period_file in files:
+        try:
+            fields = quota_file.read_text().split()
+            if period_file is not None:
+                fields += period_file.read_text().split()
+            quota, period = float(fields[0]), float(fields[1])
+        except (OSError, ValueError, IndexError):  # "max", absent, unreadable
+            continue
+        if quota > 0 and period > 0:
+            return max(1, math.ceil(quota / period))
+    return None
+
+
 def available_cores() -> int:
-    """The cores this process may run on (its CPU affinity where the platform has one)."""
+    """The cores this process may run on: its CPU affinity where the platform has one, within a container's
+    CPU quota."""
     try:
-        return max(1, len(os.sched_getaffinity(0)))
+        cores = max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not Linux
-        return max(1, os.cpu_count() or 1)
+        cores = max(1, os.cpu_count() or 1)
+    limit = cgroup_cpu_limit()
+    return min(cores, limit) if limit is not None else cores
 
 
 def compute_threads() -> int:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 import pytest
 
@@ -56,3 +57,30 @@ def test_onnx_threads_zero_is_auto_and_a_written_value_is_kept(monkeypatch: pyte
     assert auto.threads == 1 and auto.session.get_session_options().intra_op_num_threads == 1
     written = build({"model": "builtin", "threads": 2})
     assert written.threads == 2 and written.session.get_session_options().intra_op_num_threads == 2
+
+
+def test_a_containers_cpu_quota_bounds_the_cores(tmp_path: Path) -> None:
+    v2, v1q, v1p = tmp_path / "cpu.max", tmp_path / "quota", tmp_path / "period"
+    files = ((v2, None), (v1q, v1p))
+    assert cpu.cgroup_cpu_limit(files) is None  # nothing readable
+    v2.write_text("max 100000\n")
+    assert cpu.cgroup_cpu_limit(files) is None  # unlimited
+    v1q.write_text("-1\n")
+    v1p.write_text("100000\n")
+    assert cpu.cgroup_cpu_limit(files) is None
+    v1q.write_text("150000\n")  # 1.5 CPUs (v1) -> 2
+    assert cpu.cgroup_cpu_limit(files) == 2
+    v2.write_text("200000 100000\n")  # v2 first: 2 CPUs
+    assert cpu.cgroup_cpu_limit(files) == 2
+    v2.write_text("50000 100000\n")
+    assert cpu.cgroup_cpu_limit(files) == 1
+
+
+def test_available_cores_is_the_affinity_within_the_quota(monkeypatch: pytest.MonkeyPatch) -> None:
+    affinity = len(os.sched_getaffinity(0))
+    monkeypatch.setattr(cpu, "cgroup_cpu_limit", lambda: None)
+    assert cpu.available_cores() == affinity
+    monkeypatch.setattr(cpu, "cgroup_cpu_limit", lambda: 1)
+    assert cpu.available_cores() == 1
+    monkeypatch.setattr(cpu, "cgroup_cpu_limit", lambda: affinity + 8)
+    assert cpu.available_cores() == affinity
