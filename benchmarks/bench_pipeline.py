@@ -5,9 +5,11 @@
 
 For each duration it renders a sortie (cached under benchmarks/.cache), then, each in a fresh subprocess so peak
 memory is that run's own: (1) the baseline, decoding alone with the project's video source, and (2) the whole
-`run` job. It prints frames/s per stage (from run.json's stage timings), the end-to-end frames/s of the per-frame
-part as a ratio to the decode baseline, the whole run's frames/s (clips, thumbnails, tables and reports
-included) and peak RSS, so "memory flat as the video grows" can be read off.
+`run` job. It prints frames/s per stage (from run.json's stage timings: per *analysed* frame, every
+``frame_stride``-th with ``analysis_fps``), the end-to-end video frames/s of the per-frame part as a ratio to the
+decode baseline, the whole run's video frames/s (clips, thumbnails, tables and reports included) and peak RSS, so
+"memory flat as the video grows" can be read off. (Before 2026-12-18 the per-frame and whole-run figures divided
+the analysed frames, a third of the video's at sar-default's 10 frames/s of 30.)
 
 ``--compare-code DIR`` also runs the whole job with another version of the package (DIR holds its ``analyzer/``
 with the ``pipelines``/``schemas`` its links point to, e.g. ``git worktree add --detach DIR <commit>``),
@@ -83,6 +85,7 @@ def child_run(video: str, out: str, pipeline: str, clips: bool) -> None:
                 "stage_timings": doc["stage_timings"],
                 "mission_timings_s": doc["mission_timings_s"],
                 "candidates": doc["candidates"],
+                "video_frames": sum(int(v["frames"]) for v in doc["videos"]),
             }
         )
     )
@@ -142,22 +145,23 @@ def main() -> None:
         runs, others = whole_runs(video, out, args.pipeline, clips, args.repeat, args.compare_code)
         run = min(runs, key=lambda r: r["seconds"])
         st = run["stage_timings"]
-        frames = st["frames"]
+        frames = st["frames"]  # analysed (every frame_stride-th); the stages' frames/s are per analysed frame
+        video_frames = run["video_frames"]  # what decode alone and the whole-run figures count
         per_frame_s = per_frame_seconds(run)
-        print(f"\n{duration:.0f} s sortie, {frames} frames")
+        print(f"\n{duration:.0f} s sortie, {video_frames} video frames, {frames} analysed (stages: per analysed frame)")
         print(
             f"  decode alone (baseline)      {base['fps']:8.0f} frames/s   peak RSS {base['peak_rss_mb']:.0f} MB"
         )
         for stage, v in st.items():
             if isinstance(v, dict):
                 print(f"  {stage:<28} {v['frames_per_s'] or 0:8.0f} frames/s")
-        e2e = frames / per_frame_s
+        e2e = video_frames / per_frame_s
         print(
-            f"  per-frame pipeline (all stages) {e2e:5.0f} frames/s = {e2e / base['fps']:.3f} x decode alone"
+            f"  per-frame pipeline (all stages) {e2e:5.0f} video frames/s = {e2e / base['fps']:.3f} x decode alone"
         )
-        whole = ", ".join(f"{frames / r['seconds']:.0f}" for r in runs)
+        whole = ", ".join(f"{video_frames / r['seconds']:.0f}" for r in runs)
         print(
-            f"  whole run incl. mission stages  {whole} frames/s   "
+            f"  whole run incl. mission stages  {whole} video frames/s   "
             f"peak RSS {run['peak_rss_mb']:.0f} MB   candidates {run['candidates']}"
         )
         print(f"  per-frame stages (s): { {k: v['seconds'] for k, v in st.items() if isinstance(v, dict)} }")
@@ -168,7 +172,7 @@ def main() -> None:
                 f"{o['mission_timings_s'].get('clips', 0):.1f}/{r['mission_timings_s'].get('clips', 0):.1f}"
                 for r, o in zip(runs, others, strict=True)
             )
-            other_fps = ", ".join(f"{frames / o['seconds']:.0f}" for o in others)
+            other_fps = ", ".join(f"{video_frames / o['seconds']:.0f}" for o in others)
             per_frame = ", ".join(
                 f"{per_frame_seconds(o) / per_frame_seconds(r):.2f}" for r, o in zip(runs, others, strict=True)
             )
@@ -177,7 +181,7 @@ def main() -> None:
                 for r, o in zip(runs, others, strict=True)
             )
             print(
-                f"  --compare-code: whole run {other_fps} frames/s; "
+                f"  --compare-code: whole run {other_fps} video frames/s; "
                 f"its time / this time {pairs}; clips s (it/this) {clip_pairs}; "
                 f"peak RSS {min(o['peak_rss_mb'] for o in others):.0f} MB"
             )
