@@ -23,8 +23,6 @@ from collections.abc import Iterator
 from pathlib import Path
 
 ENV = "OMP_NUM_THREADS"
-
-
 CGROUP_QUOTA_FILES = (
     (Path("/sys/fs/cgroup/cpu.max"), None),  # cgroup v2: "QUOTA PERIOD" or "max PERIOD"
     (Path("/sys/fs/cgroup/cpu/cpu.cfs_quota_us"), Path("/sys/fs/cgroup/cpu/cpu.cfs_period_us")),  # v1; -1: none
@@ -71,11 +69,11 @@ def compute_threads() -> int:
 def sharing(runs: int) -> Iterator[int]:
     """Within the block, ``runs`` concurrent runs share this machine's cores: ``OMP_NUM_THREADS`` is
     ``available_cores() // runs`` (at least 1) unless already set. Yields the threads each run gets."""
-    if runs <= 1 or ENV in os.environ:
-        yield compute_threads()
-        return
-    os.environ[ENV] = str(max(1, available_cores() // runs))
+    ours = runs > 1 and ENV not in os.environ
+    if ours:
+        os.environ[ENV] = str(max(1, available_cores() // runs))
     try:
         yield compute_threads()
     finally:
-        os.environ.pop(ENV, None)
+        if ours:
+            os.environ.pop(ENV, None)
