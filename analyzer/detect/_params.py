@@ -203,6 +203,11 @@ class HybridParams(DetectorParams):
     evidence_floor: float = param(0.02, lo=0.0, lo_open=True, hi=1.0, doc="model boxes scoring less: no evidence")
     evidence_grow: float = param(0.5, lo=0.0, hi=4.0, doc="proposal grown by this x its size when matching")
     model_only: bool = param(True, doc="keep the model's detections (>= its score_threshold) no proposal covers")
+    score_rule: str = param(
+        "mix",
+        choices=("mix", "max"),
+        doc="mix: w x proposal + (1 - w) x evidence, model-only (1 - w) x theirs; max: never below the model's own",
+    )
     dedup_iou: float = param(0.7, lo=0.0, hi=1.0)
 
     @classmethod

@@ -18,6 +18,9 @@ grown by ``evidence_grow`` x its size on each side, or that contain the proposal
 warm blob the model does not see as a body keeps its proposal score (recall), one it does see rises (ranking).
 With ``model_only`` the model's own detections (>= its ``score_threshold``, after its NMS) that no proposal
 covers are kept too, scored by the same rule with proposal 0. Overlaps > ``dedup_iou`` defer to the higher score.
+``score_rule = "max"`` never scores a place below the model's own evidence there: a proposal gets
+``max(evidence, w x proposal + (1 - w) x evidence)`` and the model's own detections keep their score (a hot spot
+can only raise a place the model sees; one it does not see still gets ``w x proposal``).
 
 Measured on HIT-UAV val (persons, AP at IoU 0.2, the shipped ONNX model): onnx alone 0.73; fusion with the
 hot-spot detector 0.62 (``iou`` 0.7) / 0.65 (0.3): hot-spot boxes are tighter than the model's, so they
@@ -140,6 +143,7 @@ class HybridDetector:
         self.floor = params.evidence_floor
         self.grow = params.evidence_grow
         self.model_only = params.model_only
+        self.keep_model_score = params.score_rule == "max"
         self.dedup_iou = params.dedup_iou
         self.name = f"hybrid({proposer.name}+{scorer.name})"
 
@@ -149,9 +153,12 @@ class HybridDetector:
         covers = self.coverage(proposals, m_xyxy, m_class)
         evidence = np.where(covers, m_score[:, None], 0.0).max(axis=0, initial=0.0)
         w = self.weight
+        mixed = w * proposals.score + (1.0 - w) * evidence
+        if self.keep_model_score:
+            mixed = np.maximum(mixed, evidence)
         scored = Detections.build(
             proposals.xyxy,
-            np.clip(w * proposals.score + (1.0 - w) * evidence, 0.0, 1.0),
+            np.clip(mixed, 0.0, 1.0),
             proposals.class_id,
             proposals.contrast,
         )
@@ -161,7 +168,8 @@ class HybridDetector:
         if len(own):
             uncovered = ~self.coverage(proposals, own.xyxy, own.class_id).any(axis=1)
             own = own[uncovered]
-            own = Detections.build(own.xyxy, (1.0 - w) * own.score, own.class_id, own.contrast)
+            factor = 1.0 if self.keep_model_score else 1.0 - w
+            own = Detections.build(own.xyxy, factor * own.score, own.class_id, own.contrast)
         return suppress_overlaps(Detections.concatenate([scored, own]), self.dedup_iou)
 
     def coverage(self, proposals: Detections, xyxy: np.ndarray, class_id: np.ndarray) -> np.ndarray:

@@ -177,6 +177,20 @@ def test_hybrid_adds_the_models_uncovered_detections_with_proposal_zero() -> Non
     assert len(empty) == 2  # no proposals: the model's own detections still count
 
 
+def test_hybrid_max_rule_never_scores_a_place_below_the_models_own_evidence() -> None:
+    proposals = Fixed("hot", [[10, 10, 20, 20], [40, 40, 46, 46], [0, 50, 6, 56]], [0.4, 0.9, 0.5])
+    # the first proposal inside a confident body (0.8 > its mix), the second a strong hot spot on weak evidence
+    # (its mix is above the evidence), the third seen by nothing; an uncovered body elsewhere
+    model = FixedModel([[8, 6, 22, 24], [41, 41, 45, 45], [100, 100, 112, 124]], [0.8, 0.1, 0.7])
+    det = hybrid(proposals, model, proposer_weight=0.3, score_rule="max").detect(CTX)
+    order = np.argsort(det.xyxy[:, 0] * 1000 + det.xyxy[:, 1])
+    np.testing.assert_allclose(
+        det.score[order], [0.3 * 0.5, 0.8, 0.3 * 0.9 + 0.7 * 0.1, 0.7], rtol=1e-6
+    )  # x order: third, first, second proposal, then the model's own body at its own score
+    with pytest.raises(ConfigError, match="detect.score_rule"):
+        hybrid(proposals, model, score_rule="sum")
+
+
 def test_hybrid_builder_and_errors() -> None:
     with pytest.raises(ConfigError, match="detect.scorer.type"):
         build_detector({"type": "hybrid", "proposer": {"type": "hotspot"}, "scorer": {"type": "hog"}})
