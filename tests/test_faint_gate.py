@@ -24,11 +24,11 @@ def _near(xy: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 def test_faint_rocks_go_to_others_and_persons_stay_candidates(tmp_path) -> None:
     mission = simulate_mission(tmp_path / "m", SimulationParams(seed=43, duration_s=40.0, fps=10.0, **SCENE))
-    # The gate's mechanism at the value it was designed with (sar-default now runs it at 0.3, chosen on the
-    # generalization benchmark's fit sorties; at 0.3 more rocks stay candidates and one merges with a person 5 m off)
-    cfg = load_pipeline(
-        None, overrides={"output": {"clips": False, "thumbnails": False}, "rank": {"min_relative_evidence": 0.6}}
-    )
+    # The gate's mechanism at the values it was designed with: 0.6 of the 90th percentile (sar-default runs 0.5 of
+    # the 75th percentile, chosen on the generalization benchmark's fit sorties; 0.6 of the 75th is stricter and
+    # demotes one of these persons; at 0.3 more rocks stay candidates and one merges with a person 5 m off)
+    rank = {"min_relative_evidence": 0.6, "reference_quantile": 0.9}
+    cfg = load_pipeline(None, overrides={"output": {"clips": False, "thumbnails": False}, "rank": rank})
     out = tmp_path / "run"
     doc = run_mission(discover_sorties(mission.video), out, cfg, argv=[])  # validates every output file
 
