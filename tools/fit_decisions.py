@@ -10,8 +10,8 @@ found person is a duplicate, the rest are false). Then each gate is swept over a
 
 * ``min_score``: the candidate's score (the rank stage's evidence score, absolute);
 * ``min_mean_confidence``: the mean detector score of the candidate's tracks (absolute);
-* ``min_relative_evidence``: mean confidence over the sortie's 90th percentile (relative to the sortie's strongest
-  places, as the rank stage's gate of that name; approximated here at the candidate level).
+* ``min_relative_evidence``: mean confidence over the sortie's 90th percentile (``--reference-quantile``; relative
+  to the sortie's strongest places, as the rank stage's gate of that name; approximated here at the candidate level).
 
 For each value: persons found (pooled over the fit sorties), false candidates per flight minute (pooled), and
 duplicates. The chosen value is the one of most utility, ``persons found - false_cost x false candidates`` with
@@ -46,7 +46,9 @@ GRIDS = {
 }
 
 
-def labelled_candidates(run_dir: Path, mission: Path) -> tuple[pd.DataFrame, int, float]:
+def labelled_candidates(
+    run_dir: Path, mission: Path, reference_quantile: float = REFERENCE_QUANTILE
+) -> tuple[pd.DataFrame, int, float]:
     """The run's candidates with ``dist`` (metres to each person in view, as ``evaluate`` places a walker) and
     ``relative_evidence``; the number of persons in view and the flight minutes."""
     from analyzer.evaluation.sortie import persons_in_view, truth_position
@@ -63,7 +65,7 @@ def labelled_candidates(run_dir: Path, mission: Path) -> tuple[pd.DataFrame, int
             lat, lon = truth_position(p, tracks.get(p.person_id), c.t_start_s, c.t_end_s)
             dist[i, j] = geodesic_distance_m(c.lat_deg, c.lon_deg, lat, lon)
     cands["dist"] = [list(row) for row in dist] if len(persons) else [[] for _ in range(len(cands))]
-    q = cands["mean_confidence"].quantile(REFERENCE_QUANTILE) if len(cands) else 1.0
+    q = cands["mean_confidence"].quantile(reference_quantile) if len(cands) else 1.0
     cands["relative_evidence"] = cands["mean_confidence"] / max(float(q), 1e-9)
     minutes = float(manifest["duration_s"]) / 60.0
     return cands, len(persons), minutes
@@ -143,11 +145,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--missions", type=Path, required=True, help="folder of the fit missions, same cell names")
     ap.add_argument("--max-false-per-min", type=float, default=1.0)
     ap.add_argument("--false-cost", type=float, default=0.1, help="missed persons one false candidate costs")
+    ap.add_argument("--reference-quantile", type=float, default=REFERENCE_QUANTILE,
+                    help="the relative gate's reference, as [rank] reference_quantile (sar-default: 0.75)")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args(argv)
     if "test" in args.runs.parts or "test" in args.missions.parts:
         raise SystemExit("decisions are chosen on the fit split only")
-    sorties = [labelled_candidates(run, args.missions / run.name)
+    sorties = [labelled_candidates(run, args.missions / run.name, args.reference_quantile)
                for run in sorted(args.runs.iterdir()) if (run / "candidates.csv").is_file()]
     table = sweep(sorties)
     best = choose(table, args.max_false_per_min, args.false_cost, sum(m for _, _, m in sorties))

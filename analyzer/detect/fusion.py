@@ -144,6 +144,7 @@ class HybridDetector:
         self.grow = params.evidence_grow
         self.model_only = params.model_only
         self.keep_model_score = params.score_rule == "max"
+        self.own_factor = 1.0 if self.keep_model_score else 1.0 - params.proposer_weight  # model-only detections
         self.dedup_iou = params.dedup_iou
         self.name = f"hybrid({proposer.name}+{scorer.name})"
 
@@ -168,8 +169,7 @@ class HybridDetector:
         if len(own):
             uncovered = ~self.coverage(proposals, own.xyxy, own.class_id).any(axis=1)
             own = own[uncovered]
-            factor = 1.0 if self.keep_model_score else 1.0 - w
-            own = Detections.build(own.xyxy, factor * own.score, own.class_id, own.contrast)
+            own = Detections.build(own.xyxy, self.own_factor * own.score, own.class_id, own.contrast)
         return suppress_overlaps(Detections.concatenate([scored, own]), self.dedup_iou)
 
     def coverage(self, proposals: Detections, xyxy: np.ndarray, class_id: np.ndarray) -> np.ndarray:
