@@ -1,6 +1,7 @@
 """Generalization benchmark: every shipped pipeline on a grid of simulated sorties it was not tuned on.
 
-The grid crosses flight altitude, camera view (near-nadir / oblique), ground texture and warm clutter; each
+The grid crosses flight altitude, camera view (near-nadir / oblique), ground texture and warm clutter, plus
+the altitudes and views by day (persons of HIT-UAV's day contrast, about half the night's); each
 cell is rendered twice, with a *fit* seed and a *test* seed (different scene, flight start, HFOV draw and
 sensor noise). The fit sorties are the only ones any threshold, weight or gate of a shipped pipeline may be
 chosen on (``tools/fit_decisions.py`` reads their runs); the test sorties are reported as they come out.
@@ -70,6 +71,10 @@ REALISM = {
 }
 # (ground, clutter) pairs crossed with altitude x view: 4 x 2 x 3 = 24 cells per split
 GROUND_CLUTTER = (("meadow", "sparse"), ("textured", "sparse"), ("textured", "dense"))
+# ... then the same altitude x view on textured, sparse ground by day (cells 24-31): persons and ground texture
+# drawn from HIT-UAV's day frames (person contrast median 50 levels against 89 over all frames; rougher ground).
+# The first 24 draw from all frames (70 % night). Added after the first 24 were fitted on; their seeds unchanged.
+DAY_GROUND_CLUTTER = ("textured", "sparse")
 
 
 @dataclass(frozen=True)
@@ -78,16 +83,19 @@ class Cell:
     view: str
     ground: str
     clutter: str
+    daylight: str = "all"  # SimulationParams.daylight: which HIT-UAV frames persons and texture are drawn from
 
     @property
     def name(self) -> str:
-        return f"a{self.altitude_m:g}-{self.view}-{self.ground}-{self.clutter}"
+        light = "" if self.daylight == "all" else f"-{self.daylight}"
+        return f"a{self.altitude_m:g}-{self.view}-{self.ground}-{self.clutter}{light}"
 
 
 def grid() -> list[Cell]:
-    return [
-        Cell(a, v, g, c) for a, v, (g, c) in itertools.product(ALTITUDES_M, VIEWS, GROUND_CLUTTER)
-    ]
+    """32 cells: altitude x view x (ground, clutter) over all frames' statistics, then altitude x view by day."""
+    cells = [Cell(a, v, g, c) for a, v, (g, c) in itertools.product(ALTITUDES_M, VIEWS, GROUND_CLUTTER)]
+    cells += [Cell(a, v, *DAY_GROUND_CLUTTER, daylight="day") for a, v in itertools.product(ALTITUDES_M, VIEWS)]
+    return cells
 
 
 def seed_of(split: str, index: int) -> int:
@@ -109,6 +117,7 @@ def simulation_params(cell: Cell, split: str, index: int, duration_s: float) -> 
         **VIEWS[cell.view],
         **GROUNDS[cell.ground],
         **CLUTTER[cell.clutter],
+        "daylight": cell.daylight,
     }
     if cell.view == "oblique" and hfov > 50:  # keep the top image row off the horizon (simulator's limit)
         changes["gimbal_pitch_max_deg"] = -55.0
@@ -190,7 +199,7 @@ def run_split(args: argparse.Namespace, split: str, pipelines: list[str]) -> pd.
             run_dir = args.out / "runs" / tag / split / cell.name
             row = {"split": split, "pipeline": tag, "cell": cell.name, "seed": params.seed,
                    "altitude_m": cell.altitude_m, "view": cell.view, "ground": cell.ground,
-                   "clutter": cell.clutter, "hfov_deg": params.hfov_deg,
+                   "clutter": cell.clutter, "daylight": cell.daylight, "hfov_deg": params.hfov_deg,
                    **score_sortie(mission, pipeline, run_dir, args.min_visible_s)}
             log.info("%s %s %s: %d/%d found, %d false, %d dup", split, tag, cell.name, row["persons_found"],
                      row["persons_eligible"], row["false_candidates"], row["duplicates"])
@@ -220,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pipelines", nargs="+", default=list(PIPELINES), help="names or TOML paths")
     ap.add_argument("--duration", type=float, default=DURATION_S, help="seconds per sortie")
     ap.add_argument("--min-visible-s", type=float, default=MIN_VISIBLE_S)
-    ap.add_argument("--cells", type=int, nargs="*", default=[], help="only these cell indices (0..23; --list)")
+    ap.add_argument("--cells", type=int, nargs="*", default=[], help="only these cell indices (0..31; --list)")
     ap.add_argument("--list", action="store_true", help="print the grid and exit")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")

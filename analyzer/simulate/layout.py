@@ -191,7 +191,8 @@ class _Layout:
         parts, size = person_parts(posture)
         level = self.rng.uniform(*PERSON_LEVEL_RANGE)
         if self.params.person_contrast == "measured":
-            contrast = float(measured.draw(self.rng_realism, measured.PERSON_CONTRAST_KEY, 1)[0])
+            drawn = measured.draw(self.rng_realism, measured.PERSON_CONTRAST_KEY, 1, self.params.daylight)
+            contrast = float(drawn[0])
             level = self.local_ground(track[1].mean(axis=0)) + contrast
         self.persons.append(
             SceneObject(
@@ -338,7 +339,7 @@ def build_scene(
     gsd = max(params.ground_gsd_m, math.sqrt(area_m2 / MAX_GROUND_RASTER_PX))
     ground: Raster = make_ground(rng, bounds, gsd, params.n_paths, params.ground_texture_gain)
     if params.ground_texture == "measured":
-        add_measured_texture(rng_realism, ground, params.ground_texture_gain)
+        add_measured_texture(rng_realism, ground, params.ground_texture_gain, params.daylight)
     layout = _Layout(params, coverage, ground, rng, rng_realism, terrain)
     postures = [STATIC_POSTURES[i % 3] for i in rng.permutation(params.n_persons - params.n_walking)]
     for _ in range(params.n_under_canopy):

@@ -20,18 +20,18 @@ STATS_PATH = Path(__file__).resolve().parents[1] / "data" / "simulate" / "therma
 BIN = "all"  # the margin over daylight x altitude x angle
 
 
-@functools.lru_cache(maxsize=1)
-def _stats() -> dict[str, Any]:
+@functools.lru_cache(maxsize=None)
+def _stats(bin_name: str = BIN) -> dict[str, Any]:
     try:
         report = json.loads(STATS_PATH.read_text(encoding="utf-8"))
-        return dict(report["bins"][BIN])
+        return dict(report["bins"][bin_name])
     except (OSError, ValueError, KeyError) as exc:
         raise InputError(STATS_PATH, f"cannot read the measured statistics: {exc}") from None
 
 
-def quantile_points(key: str) -> tuple[np.ndarray, np.ndarray]:
+def quantile_points(key: str, bin_name: str = BIN) -> tuple[np.ndarray, np.ndarray]:
     """(probabilities (7,), values (7,)) of a measured distribution; ``key`` is a dotted path in the bin."""
-    node: Any = _stats()
+    node: Any = _stats(bin_name)
     for part in key.split("."):
         node = node[part]
     q = np.asarray(node, np.float64)  # at 5, 25, 50, 75, 95 %
@@ -41,19 +41,19 @@ def quantile_points(key: str) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate([[0.0], p, [1.0]]), np.concatenate([[lo], q, [hi]])
 
 
-def median(key: str) -> float:
-    return float(quantile_points(key)[1][3])
+def median(key: str, bin_name: str = BIN) -> float:
+    return float(quantile_points(key, bin_name)[1][3])
 
 
-def draw(rng: np.random.Generator, key: str, size: int | tuple[int, ...]) -> np.ndarray:
-    """``size`` draws from the measured distribution ``key``."""
-    p, v = quantile_points(key)
+def draw(rng: np.random.Generator, key: str, size: int | tuple[int, ...], bin_name: str = BIN) -> np.ndarray:
+    """``size`` draws from the measured distribution ``key`` (of the bin ``bin_name``)."""
+    p, v = quantile_points(key, bin_name)
     return np.interp(rng.random(size), p, v)
 
 
-def to_distribution(key: str, uniform: np.ndarray) -> np.ndarray:
+def to_distribution(key: str, uniform: np.ndarray, bin_name: str = BIN) -> np.ndarray:
     """Map values in 0..1 (e.g. a smooth field's ranks) onto the measured distribution ``key``."""
-    p, v = quantile_points(key)
+    p, v = quantile_points(key, bin_name)
     return np.interp(uniform, p, v).astype(np.float32)
 
 

@@ -20,6 +20,7 @@ H20T_HFOV_DEG = math.degrees(2.0 * math.atan(320.0 / 1125.0))
 LEG_SPACING_FOOTPRINT_FRACTION = 0.6  # auto leg spacing: adjacent swaths overlap by 40 %
 GROUND_TEXTURES = ("meadow", "measured")
 PERSON_CONTRASTS = ("absolute", "measured")
+DAYLIGHTS = ("all", "day", "night")  # bins of thermal_stats.json
 MAX_CLUTTER_WARMTH = 1.5
 MAX_TERRAIN_RELIEF_FRACTION = 0.5  # hills at most half the flight altitude high
 MAX_GROUND_RASTER_PX = 40_000_000  # a larger surveyed area coarsens the ground raster to stay under this
@@ -101,6 +102,9 @@ class SimulationParams:
     # warmest rocks are as warm as the warmest persons, 1.5 far warmer; 0 cold (CLUTTER_SHIFT_PER_UNIT)
     clutter_warmth: float = 0.5
     person_contrast: str = "absolute"  # | "measured": local ground + a HIT-UAV person contrast
+    # which HIT-UAV frames the "measured" modes draw from: "all" (70 % night), "day" (low contrast, rougher
+    # ground: person contrast median 50 levels against 89) or "night"
+    daylight: str = "all"
     terrain_relief_m: float = 0.0  # height range of smooth hills over the ground raster (0 = flat)
 
     # sensor (8-bit levels)
@@ -219,7 +223,11 @@ class SimulationParams:
 
     def _check_realism(self) -> None:
         """The domain-randomisation fields: modes, the clutter warmth range and the jump factor."""
-        for name, modes in (("ground_texture", GROUND_TEXTURES), ("person_contrast", PERSON_CONTRASTS)):
+        for name, modes in (
+            ("ground_texture", GROUND_TEXTURES),
+            ("person_contrast", PERSON_CONTRASTS),
+            ("daylight", DAYLIGHTS),
+        ):
             if getattr(self, name) not in modes:
                 raise ConfigError(f"{KEY_PREFIX}.{name}", f"must be one of {'/'.join(modes)}")
         w = self.clutter_warmth

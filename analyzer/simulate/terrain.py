@@ -126,11 +126,12 @@ def make_ground(
     return Raster(ground, e_min, n_max, gsd_m)
 
 
-def add_measured_texture(rng: np.random.Generator, ground: Raster, gain: float) -> None:
+def add_measured_texture(rng: np.random.Generator, ground: Raster, gain: float, daylight: str = "all") -> None:
     """Add texture at person scale whose local robust std follows HIT-UAV's background texture, in place.
 
     A smooth field over ``MEASURED_PATCH_SCALE_M`` chooses each patch's rank in the measured distribution
-    (``measured.TEXTURE_KEY``), which scales fine noise correlated over ``MEASURED_GRAIN_SCALE_M``.
+    (``measured.TEXTURE_KEY``, of the HIT-UAV bin ``daylight``), which scales fine noise correlated over
+    ``MEASURED_GRAIN_SCALE_M``.
     """
     from scipy.special import ndtr
 
@@ -139,7 +140,8 @@ def add_measured_texture(rng: np.random.Generator, ground: Raster, gain: float) 
     m = 1.0 / ground.gsd_m
     shape = ground.image.shape
     ranks = ndtr(smooth_noise(rng, shape, MEASURED_PATCH_SCALE_M * m))
-    sigma = measured.to_distribution(measured.TEXTURE_KEY, ranks) * np.float32(gain * MEASURED_TILE_FACTOR)
+    sigma = measured.to_distribution(measured.TEXTURE_KEY, ranks, daylight)
+    sigma *= np.float32(gain * MEASURED_TILE_FACTOR)
     ground.image[...] += sigma * smooth_noise(rng, shape, MEASURED_GRAIN_SCALE_M * m)
 
 

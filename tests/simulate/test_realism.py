@@ -55,6 +55,17 @@ def test_measured_modes_match_hit_uav_medians(measured_sample: dict[str, object]
     assert within_factor(iqr, v[4] - v[2])
 
 
+def test_daylight_draws_the_day_frames_contrast_and_texture(measured_sample: dict[str, object]) -> None:
+    """HIT-UAV by day: persons half as far above their ground (median 50 levels, not 89), rougher ground."""
+    day = measure(SimulationParams(**HITUAV_LIKE, **MEASURED, clutter_warmth=1.0, daylight="day"), every=10)
+    assert len(day["contrast"]) >= 20
+    assert within_factor(np.median(day["contrast"]), measured.median(measured.PERSON_CONTRAST_KEY, "day"))
+    assert within_factor(np.median(day["texture"]), measured.median(measured.TEXTURE_KEY, "day"))
+    # and it is a different sortie from the all-frames one: fainter persons, same layout otherwise
+    assert np.median(day["contrast"]) < np.median(measured_sample["contrast"]) / FACTOR
+    assert measured.median(measured.PERSON_CONTRAST_KEY, "day") < measured.median(measured.PERSON_CONTRAST_KEY)
+
+
 def test_warm_clutter_beats_the_persons_only_when_asked(measured_sample: dict[str, object]) -> None:
     assert measured_sample["clutter_hotter_fraction"] >= 0.3  # clutter_warmth 1: often a warmer non-person
     historic = measure(SimulationParams(**HITUAV_LIKE), every=10)
@@ -78,6 +89,7 @@ def test_clutter_warmth_moves_rocks_to_the_warmest_person() -> None:
     ("values", "key"),
     [
         ({"ground_texture": "grass"}, "simulate.ground_texture"),
+        ({"daylight": "dusk"}, "simulate.daylight"),
         ({"person_contrast": "relative"}, "simulate.person_contrast"),
         ({"ground_texture_gain": -1.0}, "simulate.ground_texture_gain"),
         ({"agc_jump_gain_max": 0.9}, "simulate.agc_jump_gain_max"),
@@ -215,7 +227,8 @@ def test_every_generalization_benchmark_cell_is_a_valid_sortie() -> None:
     sys.modules[spec.name] = bench
     spec.loader.exec_module(bench)
     cells = bench.grid()
-    assert len(cells) >= 24
+    assert len(cells) >= 32 and sum(c.daylight == "day" for c in cells) == 8
+    assert len({c.name for c in cells}) == len(cells)
     for split in ("fit", "test"):
         for index, cell in enumerate(cells):
             params = bench.simulation_params(cell, split, index, 30.0)  # raises ConfigError if invalid
