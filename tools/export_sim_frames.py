@@ -1,6 +1,7 @@
 """Training frames from the calibrated simulator: domain-randomised sorties -> JPEG frames + COCO person boxes.
 
-    python tools/export_sim_frames.py --out /root/sim-frames --sorties 40 --seed-base 50000 [--every-s 1.0]
+    python tools/export_sim_frames.py --out /root/sim-frames --sorties 40 --seed-base 50000 [--every-s 1.0] \
+        [--daylight day]
 
 Each sortie is ``analyzer.simulate.randomize.domain_randomized(seed)`` (altitude 30-120 m, pitch -45..-90, HFOV
 30-60, measured texture and person contrast, warm clutter, AGC jumps, blur, NUC drift, noise), rendered for
@@ -82,6 +83,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=12.0)
     ap.add_argument("--every-s", type=float, default=1.0)
     ap.add_argument("--min-visibility", type=float, default=0.4)
+    ap.add_argument("--daylight", choices=("all", "day", "night"), default="all",
+                    help="HIT-UAV frames the persons' contrast and the ground texture are drawn from (day: fainter)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     logging.getLogger("analyzer").setLevel(logging.ERROR)
@@ -99,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     work = args.out / "missions"
     for k in range(args.sorties):
         seed = args.seed_base + k
-        params = domain_randomized(seed).replace(duration_s=args.duration)
+        params = domain_randomized(seed).replace(duration_s=args.duration, daylight=args.daylight)
         mission = work / f"s{seed}"
         if not (mission / "mission.json").is_file():
             try:
@@ -114,7 +117,8 @@ def main(argv: list[str] | None = None) -> int:
                  len(images) - before)
     doc = {"images": images, "annotation": annotations,
            "categories": [{"id": 0, "name": "Person"}, {"id": DONTCARE_CATEGORY, "name": "DontCare"}],
-           "info": {"description": "mission-analyzer simulator, domain_randomized", "seed_base": args.seed_base}}
+           "info": {"description": "mission-analyzer simulator, domain_randomized", "seed_base": args.seed_base,
+                    "daylight": args.daylight}}
     (args.out / "annotations" / "sim.json").write_text(json.dumps(doc))
     (args.out / "annotations" / "sim-hard-negatives.json").write_text(json.dumps(hard_negatives))
     n_persons = sum(a["category_id"] == 0 for a in annotations)

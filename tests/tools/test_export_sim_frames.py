@@ -45,3 +45,15 @@ def test_the_annotations_read_as_a_hit_uav_root(exporter, tmp_path, monkeypatch)
     gt = load_annotations(tmp_path / "annotations" / "sim.json")
     hard = json.loads((tmp_path / "annotations" / "sim-hard-negatives.json").read_text())
     assert [im.file_name for im in gt.images] == sorted(hard) == ["s60000_00001.jpg", "s60000_00011.jpg"]
+
+
+def test_daylight_reaches_every_sortie_and_the_annotations(exporter, tmp_path, monkeypatch):
+    import analyzer.simulate.randomize as randomize
+
+    monkeypatch.setattr(randomize, "domain_randomized",
+                        lambda seed: SimulationParams(seed=seed, duration_s=2.0, fps=10.0, person_contrast="measured"))
+    args = ["--out", str(tmp_path), "--sorties", "1", "--seed-base", "60000", "--duration", "2", "--daylight", "day"]
+    assert exporter.main(args) == 0
+    manifest = json.loads((tmp_path / "missions" / "s60000" / "mission.json").read_text())
+    assert manifest["params"]["daylight"] == "day"
+    assert json.loads((tmp_path / "annotations" / "sim.json").read_text())["info"]["daylight"] == "day"
