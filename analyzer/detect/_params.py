@@ -134,9 +134,15 @@ class OnnxParams(DetectorParams):
     class_map: dict[str, int] | None = param(None, doc="{model index = class id}; none: identity")
     threads: int = param(0, lo=0, doc="model threads; 0: the cores, shared between concurrent runs (analyzer.cpu)")
     measure_contrast: bool = param(True)
+    gsd_reference_m: float = param(
+        0.0, lo=0.0, hi=10.0, doc="frames finer than this slant GSD (m/px, image centre) are downscaled to it; 0: off"
+    )
+    min_input_scale: float = param(0.5, lo=0.1, hi=1.0, doc="the most gsd_reference_m may shrink a frame")
 
     def check(self, key: str) -> None:
         self.class_ids()
+        if self.gsd_reference_m > 0 and self.input_size is not None:
+            raise ConfigError(f"{key}.gsd_reference_m", "cannot be used with input_size (a fixed model input)")
 
     def class_ids(self, key: str = "detect") -> dict[int, int] | None:
         """``class_map`` with integer keys (TOML keys are strings)."""

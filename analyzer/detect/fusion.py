@@ -150,7 +150,8 @@ class HybridDetector:
 
     def detect(self, ctx: FrameContext) -> Detections:
         proposals = self.proposer.detect(ctx)
-        m_xyxy, m_score, m_class = self.scorer.raw_detections(ctx.image8, self.floor)
+        scale = self.scorer.input_scale_for(ctx.view)
+        m_xyxy, m_score, m_class = self.scorer.raw_detections(ctx.image8, self.floor, scale)
         covers = self.coverage(proposals, m_xyxy, m_class)
         evidence = np.where(covers, m_score[:, None], 0.0).max(axis=0, initial=0.0)
         w = self.weight

@@ -63,7 +63,7 @@ import numpy as np
 
 from analyzer.detect._params import HotspotParams
 from analyzer.detect.base import FrameContext
-from analyzer.geo.camera import CameraView, normalized_rays
+from analyzer.geo.camera import depression_sin
 from analyzer.records import Detections
 
 logger = logging.getLogger(__name__)
@@ -197,7 +197,7 @@ class HotspotDetector:
             centers = np.column_stack([b.x0 + b.w * 0.5, b.y0 + b.h * 0.5])
             gsd_m = ctx.view.ground_sample_distance_m(centers)
             if p.size_model == "slant":
-                gsd_m = gsd_m * np.sqrt(_depression_sin(ctx.view, centers))
+                gsd_m = gsd_m * np.sqrt(depression_sin(ctx.view, centers))
             size = np.sqrt(box_area) * gsd_m
             size_lo, size_hi = p.person_min_m, p.person_max_m
         else:
@@ -240,12 +240,6 @@ class HotspotDetector:
         if len(det) > p.max_detections:
             det = det[np.argsort(-det.score, kind="stable")[: p.max_detections]]
         return det
-
-
-def _depression_sin(view: CameraView, centers_px: np.ndarray) -> np.ndarray:
-    """Sine of the angle below the horizon of the line of sight through each pixel ``(N, 2)``."""
-    rays_enu = normalized_rays(centers_px, view.intrinsics) @ view.rotation.T
-    return np.clip(-rays_enu[:, 2] / np.linalg.norm(rays_enu, axis=1), 0.0, 1.0)
 
 
 def _hist_median(hist: np.ndarray) -> float:

@@ -39,6 +39,7 @@ from analyzer.cpu import compute_threads
 from analyzer.detect._params import ONNX_FORMATS, OnnxParams
 from analyzer.detect.base import FrameContext
 from analyzer.errors import ConfigError, ModelError
+from analyzer.geo.camera import CameraView, slant_sample_distance_m
 from analyzer.records import Detections
 
 log = logging.getLogger(__name__)
@@ -74,6 +75,8 @@ def build(params: OnnxParams | dict[str, Any] | None, key: str = "detect") -> On
         class_map=class_map,
         threads=p.threads,
         measure_contrast=p.measure_contrast,
+        gsd_reference_m=p.gsd_reference_m,
+        min_input_scale=p.min_input_scale,
     )
 
 
@@ -96,6 +99,8 @@ class OnnxDetector:
         class_map: dict[int, int] | None = None,
         threads: int = 0,
         measure_contrast: bool = True,
+        gsd_reference_m: float = 0.0,
+        min_input_scale: float = 0.5,
     ) -> None:
         import onnxruntime as ort
 
@@ -138,6 +143,8 @@ class OnnxDetector:
         self.strides = strides
         self.class_map = class_map
         self.measure_contrast = measure_contrast
+        self.gsd_reference_m = gsd_reference_m
+        self.min_input_scale = min_input_scale
         if self.format == "auto":
             # Guess once from the outputs of a blank frame (output shapes are often symbolic in the graph).
             probe_w, probe_h = self.model_size_for(*PROBE_FRAME_WH)
@@ -147,19 +154,33 @@ class OnnxDetector:
             raise ModelError(f"{model_path}: unknown format {self.format!r} in the model's metadata")
 
     # -------------------------------------------------------------------------------------- geometry
-    def model_size_for(self, frame_w: int, frame_h: int) -> tuple[int, int]:
-        """The ``(width, height)`` the model runs at for a frame of this size."""
+    def model_size_for(self, frame_w: int, frame_h: int, scale: float = 1.0) -> tuple[int, int]:
+        """The ``(width, height)`` the model runs at for a frame of this size, shrunk by ``scale`` (<= 1) where
+        the model's input size is free."""
         if self.fixed_size is not None:
             return self.fixed_size
         if self.input_size is not None:
             return self.input_size
         m = self.size_multiple
-        return (math.ceil(frame_w / m) * m, math.ceil(frame_h / m) * m)
+        return (math.ceil(frame_w * scale / m) * m, math.ceil(frame_h * scale / m) * m)
 
-    def letterbox(self, image8: np.ndarray) -> tuple[np.ndarray, float]:
+    def input_scale_for(self, view: CameraView | None) -> float:
+        """How much to shrink a frame before the model so that its slant sample distance at the image centre
+        is ``gsd_reference_m`` (never enlarged, at most ``min_input_scale``); 1 without a view or when off.
+        Persons far larger in pixels than the model's training persons (low flights, narrow lenses) shrink to
+        the sizes it learned (docs/measurements/generalization/fit-hybrid-runs.md, "GSD-scaled model input")."""
+        if self.gsd_reference_m <= 0 or view is None or self.fixed_size is not None:
+            return 1.0
+        centre = np.array([[view.intrinsics.cx, view.intrinsics.cy]])
+        gsd = float(slant_sample_distance_m(view, centre)[0])
+        if not math.isfinite(gsd) or gsd <= 0:
+            return 1.0
+        return float(np.clip(gsd / self.gsd_reference_m, self.min_input_scale, 1.0))
+
+    def letterbox(self, image8: np.ndarray, scale: float = 1.0) -> tuple[np.ndarray, float]:
         """Gray frame -> ``(1, C, H, W)`` float32 model input and the scale applied (top-left aligned)."""
         h, w = image8.shape[:2]
-        in_w, in_h = self.model_size_for(w, h)
+        in_w, in_h = self.model_size_for(w, h, scale)
         scale = min(in_w / w, in_h / h)
         if abs(scale - 1.0) > 1e-9:
             new_w, new_h = min(round(w * scale), in_w), min(round(h * scale), in_h)
@@ -182,7 +203,8 @@ class OnnxDetector:
             raise ModelError(f"{self.model_path}: inference failed: {exc}") from exc
 
     def detect(self, ctx: FrameContext) -> Detections:
-        return self.detect_from(ctx.image8, *self.raw_detections(ctx.image8, self.score_threshold))
+        scale = self.input_scale_for(ctx.view)
+        return self.detect_from(ctx.image8, *self.raw_detections(ctx.image8, self.score_threshold, scale))
 
     def detect_from(self, image8: np.ndarray, xyxy: np.ndarray, score: np.ndarray, mapped: np.ndarray) -> Detections:
         """This detector's output from its :meth:`raw_detections` (at any threshold up to its own): the boxes
@@ -194,12 +216,15 @@ class OnnxDetector:
         contrast = box_ring_contrast(image8, xyxy) if self.measure_contrast else None
         return Detections.build(xyxy, score, mapped, contrast)
 
-    def raw_detections(self, image8: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def raw_detections(
+        self, image8: np.ndarray, threshold: float, scale: float = 1.0
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The model's boxes scoring >= ``threshold`` before NMS: ``xyxy (N, 4)`` in frame px (clipped),
-        ``score (N,)``, pipeline class id ``(N,)``; classes outside ``class_map`` dropped."""
+        ``score (N,)``, pipeline class id ``(N,)``; classes outside ``class_map`` dropped. ``scale`` < 1
+        shrinks the frame before the model (:meth:`input_scale_for`)."""
         if image8.ndim != 2 or image8.dtype != np.uint8:
             raise ModelError(f"{self.name}: expects a (H, W) uint8 image8, got {image8.shape} {image8.dtype}")
-        tensor, scale = self.letterbox(image8)
+        tensor, scale = self.letterbox(image8, scale)
         outputs = self.raw_outputs(tensor)
         xyxy, score, cls = decode_outputs(outputs, self.format, tensor.shape[2:], self.strides, threshold)
         h, w = image8.shape

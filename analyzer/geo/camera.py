@@ -171,6 +171,18 @@ class CameraView:
         return np.sqrt(area)
 
 
+def depression_sin(view: CameraView, px: np.ndarray) -> np.ndarray:
+    """Sine of the angle below the horizon of the line of sight through each pixel ``(N, 2)`` (1 = straight down)."""
+    rays_enu = normalized_rays(np.asarray(px, np.float64).reshape(-1, 2), view.intrinsics) @ view.rotation.T
+    return np.clip(-rays_enu[:, 2] / np.linalg.norm(rays_enu, axis=1), 0.0, 1.0)
+
+
+def slant_sample_distance_m(view: CameraView, px: np.ndarray) -> np.ndarray:
+    """A pixel's size across the line of sight at the ground (m): the ground sample distance times
+    sqrt(sin(depression)), what a standing person fills in an oblique view (equal to the GSD at nadir)."""
+    return view.ground_sample_distance_m(px) * np.sqrt(depression_sin(view, px))
+
+
 def frame_to_frame_homography(view_a: CameraView, view_b: CameraView) -> np.ndarray:
     """Homography mapping pixels of view A to pixels of view B for points on the ground plane."""
     h = view_b.ground_homography() @ np.linalg.inv(view_a.ground_homography())

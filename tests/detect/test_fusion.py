@@ -132,8 +132,12 @@ class FixedModel(Fixed):
         self.threshold = threshold
         self.floors: list[float] = []
 
-    def raw_detections(self, image8, threshold):
+    def input_scale_for(self, view):
+        return 1.0
+
+    def raw_detections(self, image8, threshold, scale=1.0):
         self.floors.append(threshold)
+        assert scale == 1.0
         keep = self.det.score >= threshold
         return self.det.xyxy[keep], self.det.score[keep], self.det.class_id[keep]
 

@@ -171,3 +171,60 @@ def test_shipped_model_finds_annotated_persons_in_hituav_samples():
         total += len(persons)
     assert total >= 20
     assert found / total >= SAMPLE_MIN_PERSON_RECALL
+
+
+def _view(alt_m: float, pitch_deg: float = -90.0, hfov_deg: float = 40.0):
+    from analyzer.geo.camera import CameraView, rotation_enu_from_cam
+    from analyzer.records import CameraPose, Intrinsics
+
+    pose = CameraPose(0, 0.0, 0.0, alt_m, alt_m, 0.0, 0.0, 0.0, 0.0, pitch_deg, 0.0)
+    return CameraView(Intrinsics.from_hfov(640, 512, hfov_deg), rotation_enu_from_cam(pose), np.array([0.0, 0.0, alt_m]))
+
+
+def test_gsd_reference_shrinks_fine_frames_to_it_and_never_enlarges():
+    from analyzer.detect.registry import build_detector
+    from analyzer.geo.camera import slant_sample_distance_m
+
+    det = build_detector({"type": "onnx", "model": "builtin", "gsd_reference_m": 0.08, "threads": 1})
+    low, high = _view(50.0), _view(150.0)
+    gsd_low = float(slant_sample_distance_m(low, np.array([[320.0, 256.0]]))[0])
+    assert gsd_low == pytest.approx(2 * 50.0 * math.tan(math.radians(20.0)) / 640, rel=1e-3)  # nadir: the GSD
+    assert det.input_scale_for(low) == pytest.approx(gsd_low / 0.08)
+    assert det.input_scale_for(high) == 1.0  # coarser than the reference: native
+    assert det.input_scale_for(None) == 1.0  # no pose: native
+    assert det.input_scale_for(_view(10.0)) == 0.5  # min_input_scale
+    oblique = _view(50.0, -45.0)  # farther along the line of sight: a coarser slant GSD, less shrinking
+    assert det.input_scale_for(low) < det.input_scale_for(oblique) <= 1.0
+    # the model runs at the shrunk size (multiples of 32) and the boxes come back in frame pixels
+    tensor, scale = det.letterbox(np.zeros((512, 640), np.uint8), det.input_scale_for(low))
+    assert tensor.shape[2:] == (384, 480) and scale == 0.75  # 0.71 x 640 x 512, rounded up to multiples of 32
+    off = build_detector({"type": "onnx", "model": "builtin", "threads": 1})
+    assert off.input_scale_for(low) == 1.0  # off by default: the shipped behaviour
+
+
+def test_gsd_reference_scaled_boxes_are_in_frame_pixels():
+    from analyzer.detect.base import FrameContext
+    from analyzer.detect.registry import build_detector
+
+    frame = np.full((512, 640), 90, np.uint8)
+    cv2.ellipse(frame, (400, 300), (9, 22), 0, 0, 360, 200, -1)  # a warm upright body, ~44 px tall
+    det = build_detector({"type": "onnx", "model": "builtin", "gsd_reference_m": 0.08, "threads": 1,
+                          "score_threshold": 0.01})
+    xyxy, score, _ = det.raw_detections(frame, 0.01, 0.5)
+    assert len(xyxy) and (xyxy[:, 2] <= 640).all() and (xyxy[:, 3] <= 512).all()
+    best = xyxy[np.argmax(score)]
+    assert abs((best[0] + best[2]) / 2 - 400) < 12 and abs((best[1] + best[3]) / 2 - 300) < 12
+    # detect() takes the scale from the frame's view (35 m: finer than 0.04 m/px, so the 0.5 floor)
+    via_view = det.detect(FrameContext(0, 0, frame, frame, _view(35.0)))
+    direct = det.detect_from(frame, *det.raw_detections(frame, 0.01, 0.5))
+    native = det.detect(FrameContext(0, 0, frame, frame, None))
+    np.testing.assert_array_equal(via_view.xyxy, direct.xyxy)
+    assert len(native) and not np.array_equal(native.score, via_view.score)
+
+
+def test_gsd_reference_refuses_a_fixed_input_size():
+    from analyzer.detect.registry import build_detector
+
+    with pytest.raises(ConfigError) as info:
+        build_detector({"type": "onnx", "model": "builtin", "gsd_reference_m": 0.08, "input_size": [320, 256]})
+    assert info.value.key == "detect.gsd_reference_m"
