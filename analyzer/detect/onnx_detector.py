@@ -61,7 +61,7 @@ def build(params: OnnxParams | dict[str, Any] | None, key: str = "detect") -> On
     class_map = p.class_ids(key)
     if class_map is None and p.model == "builtin":
         class_map = dict(BUILTIN_CLASS_MAP)
-    return OnnxDetector(
+    detector = OnnxDetector(
         path,
         fmt=p.format,
         score_threshold=p.score_threshold,
@@ -78,6 +78,10 @@ def build(params: OnnxParams | dict[str, Any] | None, key: str = "detect") -> On
         gsd_reference_m=p.gsd_reference_m,
         min_input_scale=p.min_input_scale,
     )
+    if p.gsd_reference_m > 0 and detector.fixed_size is not None:
+        reason = f"{path} has a fixed input size {detector.fixed_size}: it cannot be scaled"
+        raise ConfigError(f"{key}.gsd_reference_m", reason)
+    return detector
 
 
 class OnnxDetector:

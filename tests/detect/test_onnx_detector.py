@@ -222,9 +222,16 @@ def test_gsd_reference_scaled_boxes_are_in_frame_pixels():
     assert len(native) and not np.array_equal(native.score, via_view.score)
 
 
-def test_gsd_reference_refuses_a_fixed_input_size():
+def test_gsd_reference_refuses_a_fixed_input_size(tmp_path):
     from analyzer.detect.registry import build_detector
 
     with pytest.raises(ConfigError) as info:
         build_detector({"type": "onnx", "model": "builtin", "gsd_reference_m": 0.08, "input_size": [320, 256]})
     assert info.value.key == "detect.gsd_reference_m"
+    # a model whose graph fixes its input size: the setting would be ignored, so it is refused
+    fixed = constant_model(tmp_path / "fixed.onnx", [1, 1, 64, 64], np.zeros((1, 6, 16), np.float32),
+                           {"format": "yolov8"})
+    build_detector({"type": "onnx", "model": str(fixed)})  # fine without it
+    with pytest.raises(ConfigError) as info:
+        build_detector({"type": "onnx", "model": str(fixed), "gsd_reference_m": 0.08})
+    assert info.value.key == "detect.gsd_reference_m" and "fixed input size" in str(info.value)
