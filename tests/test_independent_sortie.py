@@ -50,20 +50,12 @@ def test_default_pipeline_finds_every_person(case: str, tmp_path: Path) -> None:
     assert run["videos"][0]["video"] == "flight"
 
 
-def test_faint_persons_of_a_low_flight_are_seen_at_the_models_scale(tmp_path: Path) -> None:
+def test_faint_persons_of_a_low_flight_are_seen_at_the_models_scale(tmp_path: Path, load_benchmark) -> None:
     """35 m, 65 deg, persons 40 levels over smooth ground (benchmarks/independent_sweep.py's h35-p65-c40-cool): at
     4 cm/px the featureless bodies are larger than the model's training persons and the hot spots score them ~0.06.
     With the model's input shrunk to 6 cm/px (sar-default's gsd_reference_m) it finds 3 of the 4; at its native
     input 0 (docs/generalization.md, "The model's input scaled to the ground sample distance")."""
-    import importlib.util
-    import sys
-
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "independent_sweep.py"
-    spec = importlib.util.spec_from_file_location("independent_sweep_bench", path)
-    assert spec is not None and spec.loader is not None
-    sweep = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = sweep
-    spec.loader.exec_module(sweep)
+    sweep = load_benchmark("independent_sweep")
     sortie = dict(sweep.sorties())["h35-p65-c40-cool"]
     persons = render(sortie, tmp_path / "sortie")
     out = tmp_path / "run"

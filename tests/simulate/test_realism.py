@@ -216,16 +216,8 @@ def test_the_ground_and_a_person_sit_on_the_hill_where_the_camera_sees_them() ->
     assert np.linalg.norm(flat - view.world_to_pixels(np.array([[*marker_en, 8.0]]))[0]) > 10  # it matters
 
 
-def test_every_generalization_benchmark_cell_is_a_valid_sortie() -> None:
-    import importlib.util
-    import sys
-
-    path = Path(__file__).resolve().parents[2] / "benchmarks" / "generalization.py"
-    spec = importlib.util.spec_from_file_location("generalization_bench", path)
-    assert spec is not None and spec.loader is not None
-    bench = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = bench
-    spec.loader.exec_module(bench)
+def test_every_generalization_benchmark_cell_is_a_valid_sortie(load_benchmark) -> None:
+    bench = load_benchmark("generalization")
     cells = bench.grid()
     assert len(cells) >= 32 and sum(c.daylight == "day" for c in cells) == 8
     assert len({c.name for c in cells}) == len(cells)
