@@ -63,7 +63,7 @@ import numpy as np
 
 from analyzer.detect._params import HotspotParams
 from analyzer.detect.base import FrameContext
-from analyzer.geo.camera import depression_sin
+from analyzer.geo.camera import slant_sample_distance_m
 from analyzer.records import Detections
 
 logger = logging.getLogger(__name__)
@@ -195,9 +195,10 @@ class HotspotDetector:
         box_area = (b.w * b.h).astype(np.float64)
         if ctx.view is not None:
             centers = np.column_stack([b.x0 + b.w * 0.5, b.y0 + b.h * 0.5])
-            gsd_m = ctx.view.ground_sample_distance_m(centers)
             if p.size_model == "slant":
-                gsd_m = gsd_m * np.sqrt(depression_sin(ctx.view, centers))
+                gsd_m = slant_sample_distance_m(ctx.view, centers)
+            else:
+                gsd_m = ctx.view.ground_sample_distance_m(centers)
             size = np.sqrt(box_area) * gsd_m
             size_lo, size_hi = p.person_min_m, p.person_max_m
         else:
