@@ -1,6 +1,7 @@
 """`mission-analyzer batch` throughput, 1 vs 2 local workers and a 2-worker Dask LocalCluster; a `run`'s fixed costs.
 
     python benchmarks/bench_batch.py [--missions 6] [--duration 10] [--repeat 1] [--no-clips] [--fixed-costs]
+                                     [--pipeline NAME|FILE]
 
 Renders an archive of ``--missions`` synthetic 640x512 sorties (seeds 31.., one folder each, cached under
 benchmarks/.cache), then times the whole ``batch`` command in a fresh subprocess into a fresh OUT for each
@@ -8,7 +9,8 @@ configuration, interleaved over ``--repeat`` rounds: ``--workers 1`` (in-process
 (spawn pool), and ``--scheduler`` on a ``distributed.LocalCluster(n_workers=2, threads_per_worker=1,
 processes=True)`` started before the timing (its workers' first imports are inside it). Prints wall seconds,
 missions/min, video frames/s, the speed-up over the same round's baseline, the load average at the start, and
-checks every configuration wrote the same index.csv.
+checks every configuration wrote the same index.csv. ``--pipeline`` times another pipeline than the default
+(``--no-clips`` then turns its ``[output] clips`` off).
 
 ``--fixed-costs``: one ``run`` of the first mission with wall-clock timestamps: interpreter start and imports
 (``python -c 'import analyzer.run'`` and the whole CLI with the pipeline loaded), the run's own stage and
@@ -122,6 +124,27 @@ def fixed_costs(archive: Path, work: Path, pipeline: str | None) -> None:
     print(f"{'  the rest (open, hash, validate, commit)':28s} {rest:6.2f} s")
 
 
+def without_clips(spec: str | None) -> str:
+    """The TOML text of pipeline ``spec`` (None: an empty overlay of the default) with ``[output] clips = false``."""
+    from analyzer.config import resolve_pipeline_path
+
+    if spec is None:
+        return "[output]\nclips = false\n"
+    text = resolve_pipeline_path(spec).read_text()
+    lines = text.splitlines()
+    if "[output]" not in lines:
+        return text + "\n[output]\nclips = false\n"
+    start = lines.index("[output]")
+    for k in range(start + 1, len(lines)):
+        if lines[k].startswith("["):
+            break
+        if lines[k].split("=")[0].strip() == "clips":
+            lines[k] = "clips = false"
+            return "\n".join(lines) + "\n"
+    lines.insert(start + 1, "clips = false")
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--missions", type=int, default=6)
@@ -129,14 +152,15 @@ def main() -> None:
     p.add_argument("--repeat", type=int, default=1)
     p.add_argument("--no-clips", action="store_true")
     p.add_argument("--fixed-costs", action="store_true")
+    p.add_argument("--pipeline", default=None, help="a pipeline name or TOML file (default: the default pipeline)")
     args = p.parse_args()
     archive = ensure_archive(args.missions, args.duration)
     with tempfile.TemporaryDirectory(prefix="bench-batch-") as tmp:
         work = Path(tmp)
-        pipeline = None
+        pipeline = args.pipeline
         if args.no_clips:
             pipeline = str(work / "noclips.toml")
-            Path(pipeline).write_text("[output]\nclips = false\n")
+            Path(pipeline).write_text(without_clips(args.pipeline))
         if args.fixed_costs:
             fixed_costs(archive, work, pipeline)
         else:
