@@ -138,6 +138,9 @@ class OnnxParams(DetectorParams):
         0.0, lo=0.0, hi=10.0, doc="frames finer than this slant GSD (m/px, image centre) are downscaled to it; 0: off"
     )
     min_input_scale: float = param(0.5, lo=0.1, hi=1.0, doc="the most gsd_reference_m may shrink a frame")
+    flip_views: int = param(
+        1, choices=(1, 2, 4), doc="model passes on the frame and its mirror images, boxes fused (view_fusion)"
+    )
 
     def check(self, key: str) -> None:
         self.class_ids()

@@ -38,6 +38,7 @@ import numpy as np
 from analyzer.cpu import compute_threads
 from analyzer.detect._params import ONNX_FORMATS, OnnxParams
 from analyzer.detect.base import FrameContext
+from analyzer.detect.view_fusion import VIEW_FLIPS, flip_tensor, fuse_views, unflip_boxes
 from analyzer.errors import ConfigError, ModelError
 from analyzer.geo.camera import CameraView, slant_sample_distance_m
 from analyzer.records import Detections
@@ -77,6 +78,7 @@ def build(params: OnnxParams | dict[str, Any] | None, key: str = "detect") -> On
         measure_contrast=p.measure_contrast,
         gsd_reference_m=p.gsd_reference_m,
         min_input_scale=p.min_input_scale,
+        flip_views=p.flip_views,
     )
     if p.gsd_reference_m > 0 and detector.fixed_size is not None:
         reason = f"{path} has a fixed input size {detector.fixed_size}: it cannot be scaled"
@@ -105,6 +107,7 @@ class OnnxDetector:
         measure_contrast: bool = True,
         gsd_reference_m: float = 0.0,
         min_input_scale: float = 0.5,
+        flip_views: int = 1,
     ) -> None:
         import onnxruntime as ort
 
@@ -149,6 +152,9 @@ class OnnxDetector:
         self.measure_contrast = measure_contrast
         self.gsd_reference_m = gsd_reference_m
         self.min_input_scale = min_input_scale
+        if flip_views not in VIEW_FLIPS:
+            raise ConfigError("flip_views", f"must be one of {sorted(VIEW_FLIPS)}, got {flip_views}")
+        self.flip_views = flip_views
         if self.format == "auto":
             # Guess once from the outputs of a blank frame (output shapes are often symbolic in the graph).
             probe_w, probe_h = self.model_size_for(*PROBE_FRAME_WH)
@@ -156,6 +162,7 @@ class OnnxDetector:
             self.format = guess_format(self.raw_outputs(probe))
         if self.format not in FORMATS[1:]:
             raise ModelError(f"{model_path}: unknown format {self.format!r} in the model's metadata")
+
 
     # -------------------------------------------------------------------------------------- geometry
     def model_size_for(self, frame_w: int, frame_h: int, scale: float = 1.0) -> tuple[int, int]:
@@ -229,8 +236,7 @@ class OnnxDetector:
         if image8.ndim != 2 or image8.dtype != np.uint8:
             raise ModelError(f"{self.name}: expects a (H, W) uint8 image8, got {image8.shape} {image8.dtype}")
         tensor, scale = self.letterbox(image8, scale)
-        outputs = self.raw_outputs(tensor)
-        xyxy, score, cls = decode_outputs(outputs, self.format, tensor.shape[2:], self.strides, threshold)
+        xyxy, score, cls = self.model_boxes(tensor, threshold)
         h, w = image8.shape
         xyxy = np.clip(xyxy / scale, 0, [w, h, w, h]).astype(np.float32)
         keep = (xyxy[:, 2] > xyxy[:, 0]) & (xyxy[:, 3] > xyxy[:, 1])
@@ -243,6 +249,23 @@ class OnnxDetector:
             mapped = lut[mapped]
         keep &= mapped >= 0
         return xyxy[keep], score[keep], mapped[keep]
+
+
+    def model_boxes(self, tensor: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The model's boxes on one input tensor (in its px) scoring >= ``threshold``; with ``flip_views`` > 1
+        the views' outputs averaged first (:mod:`analyzer.detect.view_fusion`)."""
+        flips = VIEW_FLIPS[self.flip_views]
+        in_hw = tensor.shape[2:]
+        if len(flips) == 1:
+            return decode_outputs(self.raw_outputs(tensor), self.format, in_hw, self.strides, threshold)
+        views = []
+        for horizontal, vertical in flips:  # each view from threshold / n: a box all views see there still counts
+            outputs = self.raw_outputs(flip_tensor(tensor, horizontal, vertical))
+            xyxy, score, cls = decode_outputs(outputs, self.format, in_hw, self.strides, threshold / len(flips))
+            views.append((unflip_boxes(xyxy, in_hw[1], in_hw[0], horizontal, vertical), score, cls))
+        xyxy, score, cls = fuse_views(views)
+        keep = score >= threshold
+        return xyxy[keep], score[keep], cls[keep]
 
 
 # ----------------------------------------------------------------------------------------- decoders
