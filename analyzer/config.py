@@ -62,6 +62,10 @@ class PipelineParams(Params):
 
     name: str = param("", min_length=1, doc="the pipeline's name (default: the file's stem)")
     description: str = param("")
+    base: str = param(
+        "", doc="a shipped pipeline this file starts from instead of sar-default (`mission-analyzer pipelines`); "
+        "each table the file gives still replaces the base's whole, [pipeline] included",
+    )
     frame_stride: int = param(1, lo=1, doc="analyse every Nth frame (the tracker steps by the real time between them)")
     analysis_fps: float = param(
         0.0, lo=0.0, hi=1000.0,
@@ -234,10 +238,24 @@ def resolve_pipeline_path(spec: str | Path | None) -> Path:
     return named
 
 
+def _base_tables(base: str, source: Path) -> dict[str, Any]:
+    """The tables of the shipped pipeline ``base`` that a user file names as its starting point."""
+    if base not in available_pipelines():
+        raise ConfigError("pipeline.base", f"{base!r} is not a shipped pipeline; available: "
+                          f"{', '.join(available_pipelines())}", source)  # fmt: skip
+    base_path = package_dir("pipelines") / f"{base}.toml"
+    tables = _read_toml(base_path)
+    validate_tables(tables, base_path)
+    if tables.get("pipeline", {}).get("base"):
+        raise ConfigError("pipeline.base", f"{base!r} has a base of its own; name that one", source)
+    return tables
+
+
 def load_pipeline(
     spec: str | Path | None = None, overrides: dict[str, dict[str, Any]] | None = None
 ) -> PipelineConfig:
-    """Load, merge over the default pipeline, apply CLI overrides (table -> key -> value), validate."""
+    """Load, merge over the default pipeline (or ``[pipeline] base``), apply CLI overrides (table -> key -> value),
+    validate."""
     path = resolve_pipeline_path(spec)
     default_path = package_dir("pipelines") / f"{DEFAULT_PIPELINE}.toml"
     tables = _read_toml(default_path)
@@ -245,6 +263,9 @@ def load_pipeline(
     if path.resolve() != default_path.resolve():
         user = _read_toml(path)
         validate_tables(user, path)
+        base = user.get("pipeline", {}).get("base")
+        if base:
+            tables.update(_base_tables(base, path))
         for name, value in user.items():
             tables[name] = value
     for name, values in (overrides or {}).items():

@@ -21,6 +21,28 @@ def test_user_table_replaces_default_table_whole(tmp_path):
     assert cfg.tables["detect"]["type"] == "hybrid"  # untouched tables come from sar-default
 
 
+def test_a_file_with_a_base_starts_from_that_shipped_pipeline(tmp_path):
+    p = tmp_path / "mine.toml"
+    p.write_text('[pipeline]\nbase = "sar-learned"\nname = "mine"\n[rank]\npad_s = 5.0\n')
+    cfg = load_pipeline(p)
+    learned = load_pipeline("sar-learned")
+    assert cfg.name == "mine"
+    assert cfg.tables["rank"] == {"pad_s": 5.0}  # a table given still replaces the base's whole
+    assert cfg.tables["detect"] == learned.tables["detect"]  # the rest is the base's, not sar-default's
+    assert cfg.tables["classify"] == learned.tables["classify"]
+    assert cfg.parsed["pipeline"].analysis_fps == 0.0  # [pipeline] too: the base's analysis_fps is not kept
+
+
+def test_a_base_that_is_not_shipped_is_refused_naming_the_file(tmp_path):
+    p = tmp_path / "mine.toml"
+    p.write_text('[pipeline]\nbase = "sar-lerned"\n')
+    with pytest.raises(ConfigError, match=r"mine\.toml: pipeline\.base: 'sar-lerned' is not a shipped pipeline"):
+        load_pipeline(p)
+    p.write_text('[pipeline]\nbase = "../mine"\n')
+    with pytest.raises(ConfigError, match="not a shipped pipeline"):
+        load_pipeline(p)
+
+
 def test_unknown_table_and_key_are_refused_with_the_key(tmp_path):
     p = tmp_path / "bad.toml"
     p.write_text("[rank]\npadding = 5.0\n")

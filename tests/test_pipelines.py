@@ -37,3 +37,26 @@ def test_rules_example_parses():
     cfg = load_pipeline(path)
     assert cfg.table("reid")["enabled"] is True
     assert [r.kind for r in parse_rules(cfg.rules, "rules")] == ["lying_still", "stationary", "moving", "group"]
+
+
+EXAMPLES = sorted((__import__("pathlib").Path(__file__).resolve().parent.parent / "examples").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", EXAMPLES, ids=[p.stem for p in EXAMPLES])
+def test_example_pipeline_builds(path):
+    cfg = load_pipeline(path)
+    assert build_detector(cfg.table("detect")).name
+    build_tracker(cfg.table("track"))
+    RankParams.from_table(cfg.table("rank"))
+
+
+def test_learned_flips_example_is_sar_learned_with_four_views():
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "examples" / "learned-flips.toml"
+    cfg, learned = load_pipeline(path), load_pipeline("sar-learned")
+    detector = build_detector(cfg.table("detect"))
+    assert detector.flip_views == 4
+    assert cfg.parsed["pipeline"].analysis_fps == learned.parsed["pipeline"].analysis_fps
+    for table in ("track", "reid", "classify", "rank", "output"):
+        assert cfg.tables[table] == learned.tables[table]
