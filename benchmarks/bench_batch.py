@@ -7,7 +7,8 @@ Renders an archive of ``--missions`` synthetic 640x512 sorties (seeds 31.., one 
 benchmarks/.cache), then times the whole ``batch`` command in a fresh subprocess into a fresh OUT for each
 configuration, interleaved over ``--repeat`` rounds: ``--workers 1`` (in-process, the baseline), ``--workers 2``
 (spawn pool), and ``--scheduler`` on a ``distributed.LocalCluster(n_workers=2, threads_per_worker=1,
-processes=True)`` started before the timing (its workers' first imports are inside it). Prints wall seconds,
+processes=True)`` started before the timing (its workers' first imports are inside it), once with Dask's worker
+environment and once (``LocalCluster 2 *``) without its ``MALLOC_TRIM_THRESHOLD_``. Prints wall seconds,
 missions/min, video frames/s, the speed-up over the same round's baseline, the load average at the start, and
 checks every configuration wrote the same index.csv. ``--pipeline`` times another pipeline than the default
 (``--no-clips`` then turns its ``[output] clips`` off).
@@ -21,6 +22,7 @@ checks and the directory commit) as the difference.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import shutil
@@ -37,6 +39,11 @@ CLI = [sys.executable, "-m", "analyzer"]
 # would inherit: the local configurations then ran with single-threaded numpy and model (before 2026-12-18 the
 # in-process baseline of this benchmark was measured that way).
 ENVIRONMENT = dict(os.environ)
+# Dask's nannies also start their workers with MALLOC_TRIM_THRESHOLD_=65536 (to hand freed memory back soon). Any
+# explicit malloc threshold turns off glibc's dynamic mmap threshold, so every array over 128 KiB (a 640x512 frame
+# and its temporaries) is mmap'd and unmapped again: ~8x the page faults and 2-3x the system time of a plain run
+# (measured 2026-12-22, README "Batch"). "LocalCluster 2 *" is the same cluster with that variable unset.
+MALLOC_TRIM = "MALLOC_TRIM_THRESHOLD_"
 
 
 def ensure_archive(missions: int, duration: float) -> Path:
@@ -75,11 +82,20 @@ def frames_of(out: Path) -> tuple[int, float]:
 
 
 def throughput(args: argparse.Namespace, archive: Path, work: Path, pipeline: str | None) -> None:
+    import dask
     from distributed import LocalCluster
 
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+    def cluster() -> LocalCluster:
+        return LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+
+    with contextlib.ExitStack() as stack:
+        # first: a nanny writes its pre-spawn environment into this process's os.environ, which later workers inherit
+        with dask.config.set({f"distributed.nanny.pre-spawn-environ.{MALLOC_TRIM}": None}):
+            no_trim = stack.enter_context(cluster())
+        dask_env = stack.enter_context(cluster())
         configs = [("workers 1", ["--workers", "1"]), ("workers 2", ["--workers", "2"]),
-                   ("LocalCluster 2", ["--scheduler", cluster.scheduler_address])]  # fmt: skip
+                   ("LocalCluster 2", ["--scheduler", dask_env.scheduler_address]),
+                   ("LocalCluster 2 *", ["--scheduler", no_trim.scheduler_address])]  # fmt: skip
         print(f"{args.missions} missions x {args.duration:g} s, clips {'off' if args.no_clips else 'on'}")
         head = ("round", "config", "load1", "wall s", "missions/min", "frames/s", "speed-up")
         print("{:>5} {:16} {:>6} {:>7} {:>12} {:>9} {:>8}".format(*head))
@@ -87,7 +103,7 @@ def throughput(args: argparse.Namespace, archive: Path, work: Path, pipeline: st
             base = None
             indexes = []
             for name, extra in configs:
-                out = work / f"out-{r}-{name.replace(' ', '')}"
+                out = work / f"out-{r}-{name.replace(' ', '').replace('*', '-notrim')}"
                 load = os.getloadavg()[0]
                 wall = timed_batch(archive, out, extra, pipeline)
                 base = base or wall

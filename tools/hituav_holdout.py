@@ -1,4 +1,4 @@
-"""Write the HIT-UAV *train* images that ``tools/train_detector.py`` holds out for model selection, as an annotation file.
+"""Write the HIT-UAV *train* images that ``tools/train_detector.py`` holds out for model selection, as annotations.
 
     python tools/hituav_holdout.py --data ../shared/data/hit-uav --out holdout.json [--seed 20231213] [--n 150]
 

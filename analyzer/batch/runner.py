@@ -225,12 +225,41 @@ def dask_runner(scheduler: str) -> Runner:
         except (OSError, TimeoutError, ValueError) as exc:
             raise UsageError(f"--scheduler {scheduler}: cannot connect ({str(exc).splitlines()[0]})") from exc
         with client:
+            warn_of_malloc_trim(client.run(_malloc_trim_threshold))
             futures = client.map(run_one, tasks, pure=False, key=[f"mission-{t.mission.id}" for t in tasks])
             by_key = {f.key: t for f, t in zip(futures, tasks, strict=True)}
             for fut in as_completed(futures):
                 yield _result(fut, by_key[fut.key])
 
     return run
+
+
+MALLOC_TRIM = "MALLOC_TRIM_THRESHOLD_"
+
+
+def _malloc_trim_threshold() -> str | None:
+    """(On a Dask worker) the worker process's ``MALLOC_TRIM_THRESHOLD_``, or None."""
+    return os.environ.get(MALLOC_TRIM)
+
+
+def warn_of_malloc_trim(by_worker: dict[str, str | None]) -> str | None:
+    """Warn (and return the warning) when workers run with a glibc trim threshold, as Dask's nannies start them.
+
+    Any explicit malloc threshold turns glibc's dynamic mmap threshold off: every array over 128 KiB (a frame and its
+    temporaries) is then mapped and unmapped anew, ~8x the page faults and 2-3x the system time of a plain run; a
+    2-worker LocalCluster ran a batch 0.84-0.96x as fast as one process with it and 1.17-1.28x without it (README,
+    "Batch"). Outputs do not change; only the speed."""
+    set_on = {w: v for w, v in by_worker.items() if v is not None}
+    if not set_on:
+        return None
+    value = next(iter(set_on.values()))
+    message = (
+        f"{len(set_on)} of {len(by_worker)} Dask workers run with {MALLOC_TRIM}={value} (Dask's default nanny "
+        f"environment), which slows every mission there; start them with the Dask config "
+        f"distributed.nanny.pre-spawn-environ.{MALLOC_TRIM}: null (README, Batch)"
+    )
+    log.warning("%s", message)
+    return message
 
 
 def _result(fut: Any, task: MissionTask) -> MissionOutcome:

@@ -49,8 +49,9 @@ def _assert_same_as_sequential(out: Path, sequential: Path) -> None:
                 assert got[rel] == want[rel], f"{mid}/{rel} differs"
 
 
-def _check_batch(out: Path, capsys: pytest.CaptureFixture[str], rc: int) -> dict:
+def _check_batch(out: Path, capsys: pytest.CaptureFixture[str], rc: int, err_has: tuple[str, ...] = ()) -> dict:
     err = capsys.readouterr().err
+    assert all(text in err for text in err_has), err
     assert rc == 3  # some failed
     doc = json.loads((out / "batch.json").read_text())
     assert doc["ran"] == ["a", "c__d"] and doc["failed"] == ["b-bad"] and doc["skipped"] == []
@@ -116,8 +117,19 @@ def test_dask_local_cluster_matches_sequential_runs(
         rc = main(["batch", str(archive), "--out", str(out), "--pipeline", str(pipeline), "--scheduler", address])
         with distributed.Client(address) as client:  # a Dask worker's model gets one thread (its nanny's env)
             assert client.submit(compute_threads, pure=False).result() == 1
-    _check_batch(out, capsys, rc)
+    # its nanny also gave the workers MALLOC_TRIM_THRESHOLD_ (slower, same outputs): said once, with the fix
+    _check_batch(out, capsys, rc, err_has=("2 of 2 Dask workers run with MALLOC_TRIM_THRESHOLD_=65536",))
     _assert_same_as_sequential(out, sequential)
+
+
+def test_workers_without_a_malloc_threshold_get_no_warning(caplog: pytest.LogCaptureFixture) -> None:
+    from analyzer.batch.runner import warn_of_malloc_trim
+
+    assert warn_of_malloc_trim({"tcp://a": None, "tcp://b": None}) is None
+    message = warn_of_malloc_trim({"tcp://a": None, "tcp://b": "65536"})
+    assert message.startswith("1 of 2 Dask workers run with MALLOC_TRIM_THRESHOLD_=65536")
+    assert "pre-spawn-environ.MALLOC_TRIM_THRESHOLD_: null" in message
+    assert [r.levelname for r in caplog.records] == ["WARNING"]
 
 
 def _partials(out: Path) -> list[Path]:
