@@ -33,23 +33,20 @@ def test_a_file_with_a_base_starts_from_that_shipped_pipeline(tmp_path):
     assert cfg.parsed["pipeline"].analysis_fps == 0.0  # [pipeline] too: the base's analysis_fps is not kept
 
 
-def test_a_base_that_is_not_shipped_is_refused_naming_the_file(tmp_path):
-    p = tmp_path / "mine.toml"
-    p.write_text('[pipeline]\nbase = "sar-lerned"\n')
-    with pytest.raises(ConfigError, match=r"mine\.toml: pipeline\.base: 'sar-lerned' is not a shipped pipeline"):
-        load_pipeline(p)
-    p.write_text('[pipeline]\nbase = "../mine"\n')
-    with pytest.raises(ConfigError, match="not a shipped pipeline"):
-        load_pipeline(p)
-
-
-def test_unknown_table_and_key_are_refused_with_the_key(tmp_path):
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("[rank]\npadding = 5.0\n", r"bad\.toml: rank\.padding: unknown key"),
+        ("[detectors]\ntype = 'hotspot'\n", "detectors: unknown key"),
+        ('[pipeline]\nbase = "sar-lerned"\n', r"bad\.toml: pipeline\.base: 'sar-lerned' is not a shipped pipeline"),
+        ('[pipeline]\nbase = "../mine"\n', "pipeline.base: '../mine' is not a shipped pipeline"),
+    ],
+    ids=["unknown key", "unknown table", "unknown base", "a path as base"],
+)
+def test_what_a_file_cannot_ask_is_refused_naming_the_file_and_key(tmp_path, text, match):
     p = tmp_path / "bad.toml"
-    p.write_text("[rank]\npadding = 5.0\n")
-    with pytest.raises(ConfigError, match=r"rank\.padding: unknown key"):
-        load_pipeline(p)
-    p.write_text("[detectors]\ntype = 'hotspot'\n")
-    with pytest.raises(ConfigError, match="detectors: unknown key"):
+    p.write_text(text)
+    with pytest.raises(ConfigError, match=match):
         load_pipeline(p)
 
 
