@@ -86,6 +86,24 @@ def build(params: OnnxParams | dict[str, Any] | None, key: str = "detect") -> On
     return detector
 
 
+def open_session(model_path: Path, threads: int) -> Any:
+    """An ONNX Runtime CPU session on ``threads`` intra-op threads, or ModelError naming the file."""
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = threads
+    options.inter_op_num_threads = 1
+    options.log_severity_level = 3
+    # No busy-waiting between runs: the pipeline decodes, tracks and writes between model passes on the same
+    # cores (benchmarks/bench_pipeline.py, sar-default, 2 rounds interleaved: per-frame stages 1.17x, whole run
+    # 1.09x faster; docs/measurements/run-speed-hybrid.txt)
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    try:
+        return ort.InferenceSession(str(model_path), options, providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime raises its own untyped errors
+        raise ModelError(f"{model_path}: cannot load ONNX model: {exc}") from exc
+
+
 class OnnxDetector:
     """An onnxruntime session plus letterboxing, output decoding, NMS and the class map."""
 
@@ -109,21 +127,8 @@ class OnnxDetector:
         min_input_scale: float = 0.5,
         flip_views: int = 1,
     ) -> None:
-        import onnxruntime as ort
-
-        options = ort.SessionOptions()
         self.threads = threads or compute_threads()  # 0: auto
-        options.intra_op_num_threads = self.threads
-        options.inter_op_num_threads = 1
-        options.log_severity_level = 3
-        # No busy-waiting between runs: the pipeline decodes, tracks and writes between model passes on the same
-        # cores (benchmarks/bench_pipeline.py, sar-default, 2 rounds interleaved: per-frame stages 1.17x, whole run
-        # 1.09x faster; docs/measurements/run-speed-hybrid.txt)
-        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        try:
-            self.session = ort.InferenceSession(str(model_path), options, providers=["CPUExecutionProvider"])
-        except Exception as exc:  # onnxruntime raises its own untyped errors
-            raise ModelError(f"{model_path}: cannot load ONNX model: {exc}") from exc
+        self.session = open_session(Path(model_path), self.threads)
         inputs = self.session.get_inputs()
         if len(inputs) != 1 or len(inputs[0].shape) != 4:
             raise ModelError(f"{model_path}: expected one (N, C, H, W) input, got {[i.shape for i in inputs]}")

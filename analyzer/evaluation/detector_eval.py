@@ -19,6 +19,7 @@ import math
 import re
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +31,7 @@ from analyzer.errors import InputError
 from analyzer.evaluation.coco import (
     IOU_THRESHOLDS,
     GroundTruth,
+    GroundTruthImage,
     MatchResult,
     average_precision,
     load_annotations,
@@ -110,6 +112,16 @@ def _nan_to_none(value: Any) -> Any:
     return value
 
 
+@dataclass
+class _Matches:
+    """Per image and category: the detections matched for AP and at the operating IoU; image groups; detect time."""
+
+    ap: dict[int, list[MatchResult]]
+    op: dict[int, list[MatchResult]]
+    groups: dict[str, dict[str, list[int]]]
+    detect_ns: int = 0
+
+
 def evaluate_detector(
     detector: Detector,
     images_dir: Path,
@@ -128,62 +140,19 @@ def evaluate_detector(
     images_dir = Path(images_dir)
     gt = load_annotations(Path(annotations_path))
     images = gt.images[: limit if limit is not None else None]
-    to_category = _category_for_detector_class(gt, class_names)
-    categories = sorted(gt.categories)
-    ap_results: dict[int, list[MatchResult]] = {c: [] for c in categories}
-    op_results: dict[int, list[MatchResult]] = {c: [] for c in categories}
-    groups: dict[str, dict[str, list[int]]] = {"daylight": {}, "altitude": {}}
-    detect_ns = 0
-    for i, gti in enumerate(images):
-        path = images_dir / gti.file_name
-        image8 = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-        if image8 is None:
-            raise InputError(path, "cannot read image named in the annotations")
-        meta = parse_hituav_name(gti.file_name)
-        view = None
-        if meta is not None:
-            view = hituav_view(meta["altitude_m"], meta["camera_angle_deg"], image8.shape[1], image8.shape[0])
-        groups["daylight"].setdefault(meta["daylight"] if meta else UNKNOWN, []).append(i)
-        groups["altitude"].setdefault(altitude_band(meta["altitude_m"] if meta else None), []).append(i)
-        ctx = FrameContext(index=i, t_ns=0, image8=image8, raw=image8, view=view)
-        t0 = time.perf_counter_ns()
-        dets = detector.detect(ctx)
-        detect_ns += time.perf_counter_ns() - t0
-        det_category = np.array([to_category.get(int(c), -1) for c in dets.class_id], np.int64)
-        for c in categories:
-            sel = det_category == c
-            gt_boxes = gti.xyxy[gti.class_id == c]
-            ap_results[c].append(match_detections(dets.xyxy[sel], dets.score[sel], gt_boxes, gti.ignore_xyxy))
-            op_results[c].append(
-                match_detections(dets.xyxy[sel], dets.score[sel], gt_boxes, gti.ignore_xyxy, np.array([OPERATING_IOU]))
-            )
-        if progress is not None:
-            progress(i + 1, len(images))
+    m = _match_images(detector, images_dir, gt, images, _category_for_detector_class(gt, class_names), progress)
 
     def summarise(indices: list[int]) -> dict[str, Any]:
-        out: dict[str, Any] = {}
-        for c in categories:
-            ap = average_precision([ap_results[c][i] for i in indices])
-            counts = precision_recall_counts([op_results[c][i] for i in indices], OPERATING_SCORE)
-            n_gt = sum(ap_results[c][i].n_gt for i in indices)
-            out[gt.categories[c]] = {
-                "category_id": c,
-                "n_gt": n_gt,
-                "ap50": float(ap[0]),
-                "ap50_95": float(np.mean(ap)) if n_gt else math.nan,
-                **_prf(*counts),
-            }
-        return out
+        return _summarise(gt, m, indices)
 
-    all_idx = list(range(len(images)))
-    per_class = summarise(all_idx)
+    per_class = summarise(list(range(len(images))))
     with_gt = [v for v in per_class.values() if v["n_gt"] > 0]
     report = {
         "detector": getattr(detector, "name", type(detector).__name__),
         "annotations": str(annotations_path),
         "images_dir": str(images_dir),
         "n_images": len(images),
-        "categories": {str(c): gt.categories[c] for c in categories},
+        "categories": {str(c): gt.categories[c] for c in sorted(gt.categories)},
         "iou_thresholds": [float(t) for t in IOU_THRESHOLDS],
         "operating_point": {"iou": OPERATING_IOU, "score": OPERATING_SCORE},
         "per_class": per_class,
@@ -196,12 +165,12 @@ def evaluate_detector(
                 name: {"n_images": len(idx), "per_class": summarise(idx)}
                 for name, idx in sorted(g.items(), key=_group_order)
             }
-            for kind, g in groups.items()
+            for kind, g in m.groups.items()
         },
         "timing": {
             "frames": len(images),
-            "detect_s": detect_ns / 1e9,
-            "fps": len(images) / (detect_ns / 1e9) if detect_ns else math.nan,
+            "detect_s": m.detect_ns / 1e9,
+            "fps": len(images) / (m.detect_ns / 1e9) if m.detect_ns else math.nan,
         },
         "assumptions": {
             "camera": f"HIT-UAV views: assumed Zenmuse XT2 640x512, HFOV {HITUAV_HFOV_DEG} deg",
@@ -209,6 +178,62 @@ def evaluate_detector(
         },
     }
     return _nan_to_none(report)
+
+
+def _match_images(
+    detector: Detector,
+    images_dir: Path,
+    gt: GroundTruth,
+    images: tuple[GroundTruthImage, ...],
+    to_category: dict[int, int],
+    progress: Callable[[int, int], None] | None,
+) -> _Matches:
+    """Detect on each image (its camera from the HIT-UAV file name where it has one) and match per category."""
+    categories = sorted(gt.categories)
+    m = _Matches({c: [] for c in categories}, {c: [] for c in categories}, {"daylight": {}, "altitude": {}})
+    for i, gti in enumerate(images):
+        path = images_dir / gti.file_name
+        image8 = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        if image8 is None:
+            raise InputError(path, "cannot read image named in the annotations")
+        meta = parse_hituav_name(gti.file_name)
+        view = None
+        if meta is not None:
+            view = hituav_view(meta["altitude_m"], meta["camera_angle_deg"], image8.shape[1], image8.shape[0])
+        m.groups["daylight"].setdefault(meta["daylight"] if meta else UNKNOWN, []).append(i)
+        m.groups["altitude"].setdefault(altitude_band(meta["altitude_m"] if meta else None), []).append(i)
+        ctx = FrameContext(index=i, t_ns=0, image8=image8, raw=image8, view=view)
+        t0 = time.perf_counter_ns()
+        dets = detector.detect(ctx)
+        m.detect_ns += time.perf_counter_ns() - t0
+        det_category = np.array([to_category.get(int(c), -1) for c in dets.class_id], np.int64)
+        for c in categories:
+            sel = det_category == c
+            gt_boxes = gti.xyxy[gti.class_id == c]
+            m.ap[c].append(match_detections(dets.xyxy[sel], dets.score[sel], gt_boxes, gti.ignore_xyxy))
+            m.op[c].append(
+                match_detections(dets.xyxy[sel], dets.score[sel], gt_boxes, gti.ignore_xyxy, np.array([OPERATING_IOU]))
+            )
+        if progress is not None:
+            progress(i + 1, len(images))
+    return m
+
+
+def _summarise(gt: GroundTruth, m: _Matches, indices: list[int]) -> dict[str, Any]:
+    """Per category over the images ``indices``: AP50, AP50:95 and P/R/F1 at the operating point."""
+    out: dict[str, Any] = {}
+    for c in sorted(gt.categories):
+        ap = average_precision([m.ap[c][i] for i in indices])
+        counts = precision_recall_counts([m.op[c][i] for i in indices], OPERATING_SCORE)
+        n_gt = sum(m.ap[c][i].n_gt for i in indices)
+        out[gt.categories[c]] = {
+            "category_id": c,
+            "n_gt": n_gt,
+            "ap50": float(ap[0]),
+            "ap50_95": float(np.mean(ap)) if n_gt else math.nan,
+            **_prf(*counts),
+        }
+    return out
 
 
 def _group_order(item: tuple[str, list[int]]) -> tuple[int, str]:
