@@ -268,6 +268,107 @@ def place_estimate(members: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
     return center, place_covariance(inv_var, xy, cov, shared, np.stack(rho))
 
 
+def _member_cameras(
+    members: pd.DataFrame, keys: set[tuple[str, int]], observations: pd.DataFrame, camera_enu: dict[str, pd.DataFrame]
+) -> np.ndarray:
+    """``(N, 3)`` camera positions (ENU m) of the frames where the place's tracks were matched to a detection."""
+    member_obs = observations[
+        pd.Series(list(zip(observations["video"], observations["track_id"], strict=True))).isin(keys).to_numpy()
+        & observations["matched"].to_numpy()
+    ]
+    return np.concatenate(
+        [
+            camera_enu[v].reindex(g["frame"].to_numpy())[["east_m", "north_m", "up_m"]].to_numpy()
+            for v, g in member_obs.groupby("video")
+        ]
+    )
+
+
+def _clip_frames(members: pd.DataFrame, frame_times_ns: dict[str, np.ndarray], pad_ns: int) -> tuple[str, int, int]:
+    """The place's clip: the video with the most evidence, its longest merged padded span, as first/last frame."""
+    by_video = members.groupby("video")["n_matched"].sum()
+    video = str(by_video.idxmax())
+    in_video = members[members["video"] == video]
+    spans = _merged_spans(in_video["t_start_ns"].to_numpy() - pad_ns, in_video["t_end_ns"].to_numpy() + pad_ns)
+    t0, t1 = max(spans, key=lambda s: s[1] - s[0])
+    times = frame_times_ns[video]
+    f0 = int(np.searchsorted(times, t0, side="left"))
+    f1 = int(np.searchsorted(times, t1, side="right")) - 1
+    return video, max(0, f0), min(len(times) - 1, f1)
+
+
+def _score_terms(
+    seen_s: float, n_views: int, confidence: float, mean_contrast: float, params: RankParams
+) -> np.ndarray:
+    """The four evidence terms in [0, 1] the rank weights combine: persistence, viewpoints, confidence, contrast."""
+    contrast = 0.5
+    if np.isfinite(mean_contrast):
+        contrast = 1.0 - np.exp(-max(mean_contrast, 0) / params.contrast_scale)
+    return np.array(
+        [
+            1.0 - np.exp(-seen_s / params.persistence_scale_s),
+            1.0 - np.exp(-max(n_views - 1, 0) / params.viewpoint_scale),
+            confidence,
+            contrast,
+        ]
+    )
+
+
+def _place_draft(
+    members: pd.DataFrame,
+    observations: pd.DataFrame,
+    camera_enu: dict[str, pd.DataFrame],
+    frame_times_ns: dict[str, np.ndarray],
+    local: LocalFrame,
+    params: RankParams,
+    rank_factors: dict[tuple[str, int], float] | None,
+) -> dict[str, Any]:
+    """One place's candidate fields (before ranking) from its member tracks."""
+    pad_ns = int(params.pad_s * NS)
+    weights = np.array([params.weight_persistence, params.weight_viewpoints, params.weight_confidence,
+                        params.weight_contrast])  # fmt: skip
+    center, cov = place_estimate(members)
+    ellipse = Ellipse95.of(cov)
+    keys = set(zip(members["video"], members["track_id"], strict=True))
+    n_views = count_viewpoints(center, _member_cameras(members, keys, observations, camera_enu))
+    video, f0, f1 = _clip_frames(members, frame_times_ns, pad_ns)
+    times = frame_times_ns[video]
+    seen_s = float(members["seen_s"].sum())
+    confidence = float(np.average(members["mean_score"], weights=members["n_matched"]))
+    contrasts = members["mean_contrast"].to_numpy(np.float64)
+    mean_contrast = float(np.nanmean(contrasts)) if np.isfinite(contrasts).any() else float("nan")
+    terms = _score_terms(seen_s, n_views, confidence, mean_contrast, params)
+    factor = 1.0
+    for key in keys:
+        factor *= (rank_factors or {}).get((str(key[0]), int(key[1])), 1.0)
+    score = float((weights * terms).sum() / max(weights.sum(), 1e-9)) * factor
+    lat, lon, _ = local.to_wgs84(center[0], center[1])[0]
+    return {
+        "score": score,
+        "video": video,
+        "t_start_ns": int(times[f0]),
+        "t_end_ns": int(times[f1]),
+        "frame_start": f0,
+        "frame_end": f1,
+        "lat_deg": float(lat),
+        "lon_deg": float(lon),
+        "east_m": float(center[0]),
+        "north_m": float(center[1]),
+        "uncertainty_95_m": ellipse.semi_major_m,
+        "ellipse_major_95_m": ellipse.semi_major_m,
+        "ellipse_minor_95_m": ellipse.semi_minor_m,
+        "ellipse_orientation_deg": ellipse.orientation_deg,
+        "track_ids": tuple(sorted(int(t) for v, t in keys if v == video))
+        + tuple(sorted(int(t) for v, t in keys if v != video)),
+        "n_frames": int(members["n_matched"].sum()),
+        "n_viewpoints": n_views,
+        "mean_confidence": confidence,
+        "mean_contrast": mean_contrast,
+        "notes": tuple(sorted(f"{v}#{t}" for v, t in keys if v != video)),
+        "_seen_s": seen_s,
+    }
+
+
 def build_candidates(
     summaries: pd.DataFrame,
     observations: pd.DataFrame,
@@ -287,91 +388,10 @@ def build_candidates(
     if tracks.empty:
         return []
     labels = group_by_place(tracks, params.merge_distance_m, person_ids, params.concurrent_merge_distance_m)
-    pad_ns = int(params.pad_s * NS)
-    weights = np.array(
-        [
-            params.weight_persistence,
-            params.weight_viewpoints,
-            params.weight_confidence,
-            params.weight_contrast,
-        ]
-    )
-    drafts: list[dict[str, Any]] = []
-    for label in np.unique(labels):
-        members = tracks[labels == label]
-        center, cov = place_estimate(members)
-        ellipse = Ellipse95.of(cov)
-        keys = set(zip(members["video"], members["track_id"], strict=True))
-        member_obs = observations[
-            pd.Series(list(zip(observations["video"], observations["track_id"], strict=True)))
-            .isin(keys)
-            .to_numpy()
-            & observations["matched"].to_numpy()
-        ]
-        cams = np.concatenate(
-            [
-                camera_enu[v].reindex(g["frame"].to_numpy())[["east_m", "north_m", "up_m"]].to_numpy()
-                for v, g in member_obs.groupby("video")
-            ]
-        )
-        n_views = count_viewpoints(center, cams)
-        # The clip: the video with the most evidence, its longest merged padded span.
-        by_video = members.groupby("video")["n_matched"].sum()
-        video = str(by_video.idxmax())
-        in_video = members[members["video"] == video]
-        spans = _merged_spans(
-            in_video["t_start_ns"].to_numpy() - pad_ns, in_video["t_end_ns"].to_numpy() + pad_ns
-        )
-        t0, t1 = max(spans, key=lambda s: s[1] - s[0])
-        times = frame_times_ns[video]
-        f0 = int(np.searchsorted(times, t0, side="left"))
-        f1 = int(np.searchsorted(times, t1, side="right")) - 1
-        f0, f1 = max(0, f0), min(len(times) - 1, f1)
-        seen_s = float(members["seen_s"].sum())
-        confidence = float(np.average(members["mean_score"], weights=members["n_matched"]))
-        contrasts = members["mean_contrast"].to_numpy(np.float64)
-        mean_contrast = float(np.nanmean(contrasts)) if np.isfinite(contrasts).any() else float("nan")
-        terms = np.array(
-            [
-                1.0 - np.exp(-seen_s / params.persistence_scale_s),
-                1.0 - np.exp(-max(n_views - 1, 0) / params.viewpoint_scale),
-                confidence,
-                0.5
-                if not np.isfinite(mean_contrast)
-                else 1.0 - np.exp(-max(mean_contrast, 0) / params.contrast_scale),
-            ]
-        )
-        factor = 1.0
-        for key in keys:
-            factor *= (rank_factors or {}).get((str(key[0]), int(key[1])), 1.0)
-        score = float((weights * terms).sum() / max(weights.sum(), 1e-9)) * factor
-        lat, lon, _ = local.to_wgs84(center[0], center[1])[0]
-        drafts.append(
-            {
-                "score": score,
-                "video": video,
-                "t_start_ns": int(times[f0]),
-                "t_end_ns": int(times[f1]),
-                "frame_start": f0,
-                "frame_end": f1,
-                "lat_deg": float(lat),
-                "lon_deg": float(lon),
-                "east_m": float(center[0]),
-                "north_m": float(center[1]),
-                "uncertainty_95_m": ellipse.semi_major_m,
-                "ellipse_major_95_m": ellipse.semi_major_m,
-                "ellipse_minor_95_m": ellipse.semi_minor_m,
-                "ellipse_orientation_deg": ellipse.orientation_deg,
-                "track_ids": tuple(sorted(int(t) for v, t in keys if v == video))
-                + tuple(sorted(int(t) for v, t in keys if v != video)),
-                "n_frames": int(members["n_matched"].sum()),
-                "n_viewpoints": n_views,
-                "mean_confidence": confidence,
-                "mean_contrast": mean_contrast,
-                "notes": tuple(sorted(f"{v}#{t}" for v, t in keys if v != video)),
-                "_seen_s": seen_s,
-            }
-        )
+    drafts = [
+        _place_draft(tracks[labels == label], observations, camera_enu, frame_times_ns, local, params, rank_factors)
+        for label in np.unique(labels)
+    ]
     drafts = [d for d in drafts if d["score"] >= params.min_score]
     drafts.sort(key=lambda d: (-d["score"], -d["_seen_s"], d["video"], d["t_start_ns"]))
     out = []
