@@ -314,23 +314,28 @@ def _score_terms(
     )
 
 
-def _place_draft(
-    members: pd.DataFrame,
-    observations: pd.DataFrame,
-    camera_enu: dict[str, pd.DataFrame],
-    frame_times_ns: dict[str, np.ndarray],
-    local: LocalFrame,
-    params: RankParams,
-    rank_factors: dict[tuple[str, int], float] | None,
-) -> dict[str, Any]:
+@dataclass(frozen=True)
+class _Sortie:
+    """What every place of a sortie is drafted against (build_candidates' inputs beside the tracks)."""
+
+    observations: pd.DataFrame
+    camera_enu: dict[str, pd.DataFrame]
+    frame_times_ns: dict[str, np.ndarray]
+    local: LocalFrame
+    params: RankParams
+    rank_factors: dict[tuple[str, int], float]
+
+
+def _place_draft(members: pd.DataFrame, sortie: _Sortie) -> dict[str, Any]:
     """One place's candidate fields (before ranking) from its member tracks."""
+    params, frame_times_ns, rank_factors = sortie.params, sortie.frame_times_ns, sortie.rank_factors
     pad_ns = int(params.pad_s * NS)
     weights = np.array([params.weight_persistence, params.weight_viewpoints, params.weight_confidence,
                         params.weight_contrast])  # fmt: skip
     center, cov = place_estimate(members)
     ellipse = Ellipse95.of(cov)
     keys = set(zip(members["video"], members["track_id"], strict=True))
-    n_views = count_viewpoints(center, _member_cameras(members, keys, observations, camera_enu))
+    n_views = count_viewpoints(center, _member_cameras(members, keys, sortie.observations, sortie.camera_enu))
     video, f0, f1 = _clip_frames(members, frame_times_ns, pad_ns)
     times = frame_times_ns[video]
     seen_s = float(members["seen_s"].sum())
@@ -340,9 +345,9 @@ def _place_draft(
     terms = _score_terms(seen_s, n_views, confidence, mean_contrast, params)
     factor = 1.0
     for key in keys:
-        factor *= (rank_factors or {}).get((str(key[0]), int(key[1])), 1.0)
+        factor *= rank_factors.get((str(key[0]), int(key[1])), 1.0)
     score = float((weights * terms).sum() / max(weights.sum(), 1e-9)) * factor
-    lat, lon, _ = local.to_wgs84(center[0], center[1])[0]
+    lat, lon, _ = sortie.local.to_wgs84(center[0], center[1])[0]
     return {
         "score": score,
         "video": video,
@@ -388,10 +393,8 @@ def build_candidates(
     if tracks.empty:
         return []
     labels = group_by_place(tracks, params.merge_distance_m, person_ids, params.concurrent_merge_distance_m)
-    drafts = [
-        _place_draft(tracks[labels == label], observations, camera_enu, frame_times_ns, local, params, rank_factors)
-        for label in np.unique(labels)
-    ]
+    sortie = _Sortie(observations, camera_enu, frame_times_ns, local, params, rank_factors or {})
+    drafts = [_place_draft(tracks[labels == label], sortie) for label in np.unique(labels)]
     drafts = [d for d in drafts if d["score"] >= params.min_score]
     drafts.sort(key=lambda d: (-d["score"], -d["_seen_s"], d["video"], d["t_start_ns"]))
     out = []
