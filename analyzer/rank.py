@@ -324,19 +324,18 @@ class _Sortie:
     local: LocalFrame
     params: RankParams
     rank_factors: dict[tuple[str, int], float]
+    weights: np.ndarray  # of the four score terms (_score_terms)
 
 
 def _place_draft(members: pd.DataFrame, sortie: _Sortie) -> dict[str, Any]:
     """One place's candidate fields (before ranking) from its member tracks."""
     params, frame_times_ns, rank_factors = sortie.params, sortie.frame_times_ns, sortie.rank_factors
-    pad_ns = int(params.pad_s * NS)
-    weights = np.array([params.weight_persistence, params.weight_viewpoints, params.weight_confidence,
-                        params.weight_contrast])  # fmt: skip
+    weights = sortie.weights
     center, cov = place_estimate(members)
     ellipse = Ellipse95.of(cov)
     keys = set(zip(members["video"], members["track_id"], strict=True))
     n_views = count_viewpoints(center, _member_cameras(members, keys, sortie.observations, sortie.camera_enu))
-    video, f0, f1 = _clip_frames(members, frame_times_ns, pad_ns)
+    video, f0, f1 = _clip_frames(members, frame_times_ns, int(params.pad_s * NS))
     times = frame_times_ns[video]
     seen_s = float(members["seen_s"].sum())
     confidence = float(np.average(members["mean_score"], weights=members["n_matched"]))
@@ -393,7 +392,9 @@ def build_candidates(
     if tracks.empty:
         return []
     labels = group_by_place(tracks, params.merge_distance_m, person_ids, params.concurrent_merge_distance_m)
-    sortie = _Sortie(observations, camera_enu, frame_times_ns, local, params, rank_factors or {})
+    weights = np.array([params.weight_persistence, params.weight_viewpoints, params.weight_confidence,
+                        params.weight_contrast])  # fmt: skip
+    sortie = _Sortie(observations, camera_enu, frame_times_ns, local, params, rank_factors or {}, weights)
     drafts = [_place_draft(tracks[labels == label], sortie) for label in np.unique(labels)]
     drafts = [d for d in drafts if d["score"] >= params.min_score]
     drafts.sort(key=lambda d: (-d["score"], -d["_seen_s"], d["video"], d["t_start_ns"]))

@@ -43,7 +43,8 @@ ENVIRONMENT = dict(os.environ)
 # explicit malloc threshold turns off glibc's dynamic mmap threshold, so every array over 128 KiB (a 640x512 frame
 # and its temporaries) is mmap'd and unmapped again: ~8x the page faults and 2-3x the system time of a plain run
 # (measured 2026-12-22, README "Batch"). "LocalCluster 2 *" is the same cluster with that variable unset.
-MALLOC_TRIM = "MALLOC_TRIM_THRESHOLD_"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from analyzer.batch.runner import MALLOC_TRIM  # noqa: E402
 
 
 def ensure_archive(missions: int, duration: float) -> Path:

@@ -2,10 +2,11 @@
 
     python tools/hituav_holdout.py --data ../shared/data/hit-uav --out holdout.json [--seed 20231213] [--n 150]
 
-The same draw as the trainer's (``numpy.random.default_rng(seed).choice`` over the sorted train file names, without
-replacement), so ``mission-analyzer evaluate-detector --images DATA/images/train --annotations holdout.json`` scores
-a pipeline on real frames the shipped model never trained on (its seed is in the model's ONNX metadata and
-MODEL_CARD.md) without touching HIT-UAV val, which stays for reporting. The file keeps HIT-UAV's own layout.
+The trainer's own draw (it imports ``holdout_names``: ``numpy.random.default_rng(seed).choice`` over the sorted
+train file names, without replacement), so ``mission-analyzer evaluate-detector --images DATA/images/train
+--annotations holdout.json`` scores a pipeline on real frames the shipped model never trained on (its seed is in
+the model's ONNX metadata and MODEL_CARD.md) without touching HIT-UAV val, which stays for reporting. The file keeps
+HIT-UAV's own layout.
 """
 
 from __future__ import annotations

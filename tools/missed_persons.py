@@ -20,17 +20,17 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT), str(ROOT / "benchmarks")]
 from generalization import MATCH_RADIUS_M, MIN_VISIBLE_S, eligible_persons  # noqa: E402
 
-EARTH_RADIUS_M = 6_371_000.0
+from analyzer.geo.local import LocalFrame  # noqa: E402
 
 
-def local_metres(lat: np.ndarray, lon: np.ndarray, lat0: float, lon0: float) -> np.ndarray:
-    """``(N, 2)`` east/north metres from ``(lat0, lon0)`` (equirectangular: fine over a sortie's few hundred m)."""
-    east = np.radians(np.asarray(lon) - lon0) * EARTH_RADIUS_M * np.cos(np.radians(lat0))
-    north = np.radians(np.asarray(lat) - lat0) * EARTH_RADIUS_M
-    return np.stack([east, north], axis=-1).reshape(-1, 2)
+def metres_from(local: LocalFrame, lat: pd.Series, lon: pd.Series) -> np.ndarray:
+    """Distances (m, on the ground) of the points ``(lat, lon)`` from ``local``'s origin."""
+    enu = local.to_enu(np.asarray(lat, np.float64), np.asarray(lon, np.float64)).reshape(-1, 3)
+    return np.hypot(enu[:, 0], enu[:, 1])
 
 
 def missed_in_sortie(run: Path, mission: Path, min_visible_s: float, radius_m: float) -> list[dict]:
@@ -46,10 +46,9 @@ def missed_in_sortie(run: Path, mission: Path, min_visible_s: float, radius_m: f
         if p["person_id"] not in wanted or p["found"]:
             continue
         truth = persons.loc[p["person_id"]]
-        lat0, lon0 = float(truth["lat_deg"]), float(truth["lon_deg"])
-        dist = np.linalg.norm(local_metres(obs["lat_deg"], obs["lon_deg"], lat0, lon0), axis=1)
-        near = obs[dist <= radius_m]
-        cand_m = np.linalg.norm(local_metres(cands["lat_deg"], cands["lon_deg"], lat0, lon0), axis=1)
+        at_person = LocalFrame(float(truth["lat_deg"]), float(truth["lon_deg"]))
+        near = obs[metres_from(at_person, obs["lat_deg"], obs["lon_deg"]) <= radius_m]
+        cand_m = metres_from(at_person, cands["lat_deg"], cands["lon_deg"])
         holds = [i for i, ids in enumerate(cands["track_ids"].astype(str))
                  if set(near["track_id"].astype(str)) & set(ids.split(";"))]  # fmt: skip
         rows.append({

@@ -51,6 +51,9 @@ import torch.nn.functional as F
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from analyzer.evaluation.coco import average_precision, load_annotations, match_detections  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from hituav_holdout import holdout_names  # noqa: E402  (the one definition of the held-out draw)
+
 log = logging.getLogger("train_detector")
 
 CLASS_NAMES = ("Person", "Car", "Bicycle", "OtherVehicle")  # HIT-UAV category ids 0..3; 4 = DontCare
@@ -506,7 +509,7 @@ def main(argv: list[str] | None = None) -> int:
     n_classes = len(CLASS_NAMES)
 
     all_names = sorted(im.file_name for im in load_annotations(args.data / "annotations" / "train.json").images)
-    holdout = set(np.random.default_rng(args.seed).choice(all_names, args.holdout, replace=False).tolist())
+    holdout = holdout_names(all_names, args.seed, args.holdout)
     train = HitUavSet(args.data, "train", set(all_names) - holdout)
     select = HitUavSet(args.data, "train", holdout)
     for spec in args.extra:

@@ -168,7 +168,6 @@ class OnnxDetector:
         if self.format not in FORMATS[1:]:
             raise ModelError(f"{model_path}: unknown format {self.format!r} in the model's metadata")
 
-
     # -------------------------------------------------------------------------------------- geometry
     def model_size_for(self, frame_w: int, frame_h: int, scale: float = 1.0) -> tuple[int, int]:
         """The ``(width, height)`` the model runs at for a frame of this size, shrunk by ``scale`` (<= 1) where
@@ -254,7 +253,6 @@ class OnnxDetector:
             mapped = lut[mapped]
         keep &= mapped >= 0
         return xyxy[keep], score[keep], mapped[keep]
-
 
     def model_boxes(self, tensor: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The model's boxes on one input tensor (in its px) scoring >= ``threshold``; with ``flip_views`` > 1

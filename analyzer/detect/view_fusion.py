@@ -3,9 +3,9 @@
 ``flip_views`` of an ``onnx`` table (2: the frame and its left-right mirror; 4: also the top-bottom mirror and
 both; 1: off). Each view's boxes are mirrored back onto the frame; then the views are folded in one after another:
 a box and the box of the next view that are each other's best overlap (same class, IoU >= ``MATCH_IOU``, centres
-within ``NEAR_PX``) are one object, the rest stay objects of their own. An object's box is the score-weighted mean of its views' boxes, its
-score the sum of their scores over the number of views: the mean over the views of the model's confidence there,
-so a body every view sees keeps its score and one seen in one view of four keeps a quarter.
+within ``NEAR_PX``) are one object, the rest stay objects of their own. An object's box is the score-weighted mean
+of its views' boxes, its score the sum of their scores over the number of views: the mean over the views of the
+model's confidence there, so a body every view sees keeps its score and one seen in one view of four keeps a quarter.
 
 Why: the shipped model was trained with both flips as augmentation, so each view is an equally valid look at the
 frame, and averaging them lowers the variance of its scores on persons a few pixels across (measured on the 150
@@ -15,6 +15,8 @@ HIT-UAV train images held out of its training; docs/detectors.md, "Test-time fli
 from __future__ import annotations
 
 import numpy as np
+
+from analyzer.boxes import pair_iou
 
 MATCH_IOU = 0.3  # the views' boxes of one ~10 px person overlap at least this much ...
 NEAR_PX = 8.0  # ... and their centres differ by less than two model cells (stride 4) in x and y
@@ -72,13 +74,6 @@ def _grid_pairs(a: np.ndarray, b: np.ndarray, cell_px: float) -> tuple[np.ndarra
             rows.append(i)
             cols.append(order[np.repeat(lo, count) + offset])
     return np.concatenate(rows), np.concatenate(cols)
-
-
-def pair_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """IoU of the boxes ``a[k]`` and ``b[k]`` (both ``(K, 4)``)."""
-    inter = np.prod(np.clip(np.minimum(a[:, 2:], b[:, 2:]) - np.maximum(a[:, :2], b[:, :2]), 0, None), axis=1)
-    union = np.prod(a[:, 2:] - a[:, :2], axis=1) + np.prod(b[:, 2:] - b[:, :2], axis=1) - inter
-    return inter / np.maximum(union, 1e-9)
 
 
 def mutual_best(i: np.ndarray, j: np.ndarray, iou: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -6,7 +6,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from test_onnx_detector import HITUAV_SAMPLES, SAMPLE_IOU, SAMPLE_MIN_PERSON_RECALL, constant_model, frame
 
+from analyzer.boxes import pair_iou
 from analyzer.detect.base import FrameContext
 from analyzer.detect.onnx_detector import OnnxDetector, build
 from analyzer.detect.view_fusion import (
@@ -15,13 +17,10 @@ from analyzer.detect.view_fusion import (
     fuse_views,
     mutual_best,
     near_pairs,
-    pair_iou,
     unflip_boxes,
 )
 from analyzer.errors import ConfigError
 from analyzer.evaluation.coco import box_iou, load_annotations
-
-from test_onnx_detector import HITUAV_SAMPLES, SAMPLE_IOU, SAMPLE_MIN_PERSON_RECALL, constant_model, frame
 
 
 def test_unflip_undoes_the_mirror_of_the_input():
