@@ -287,7 +287,8 @@ def cmd_evaluate_detector(args: argparse.Namespace) -> int:
 
     cfg = load_pipeline(args.pipeline)
     detector = build_detector(cfg.params("detect"))
-    report = evaluate_detector(detector, args.images, args.annotations, limit=args.limit)
+    palette = cfg.params("source").palette
+    report = evaluate_detector(detector, args.images, args.annotations, limit=args.limit, palette=palette)
     report["pipeline"] = cfg.name
     print(format_detector_table(report))
     if args.pipeline is None:

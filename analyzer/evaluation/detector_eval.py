@@ -40,6 +40,8 @@ from analyzer.evaluation.coco import (
 )
 from analyzer.geo.camera import CameraView, rotation_enu_from_cam
 from analyzer.records import CameraPose, Intrinsics
+from analyzer.sources.images import read_image
+from analyzer.sources.palette import WHITE_HOT, PaletteDecoder
 
 OPERATING_IOU = 0.2
 OPERATING_SCORE = 0.2
@@ -130,17 +132,20 @@ def evaluate_detector(
     limit: int | None = None,
     class_names: dict[int, str] | None = None,
     progress: Callable[[int, int], None] | None = None,
+    palette: str = WHITE_HOT,
 ) -> dict[str, Any]:
     """Run ``detector`` on every annotated image and return a JSON-serialisable report (NaN -> None).
 
     ``class_names`` names the detector's class ids so they are matched to the dataset's categories by name
     (case-insensitive); without it a detector class id must equal the category id (true for HIT-UAV and the
-    shipped model). ``progress(done, total)`` is called after each image.
+    shipped model). ``progress(done, total)`` is called after each image. ``palette``: how the images encode
+    temperature (``[source] palette``; white-hot images are read as 8-bit gray, as before palettes existed).
     """
     images_dir = Path(images_dir)
     gt = load_annotations(Path(annotations_path))
     images = gt.images[: limit if limit is not None else None]
-    m = _match_images(detector, images_dir, gt, images, _category_for_detector_class(gt, class_names), progress)
+    read = _image_reader(palette)
+    m = _match_images(detector, images_dir, gt, images, _category_for_detector_class(gt, class_names), progress, read)
 
     def summarise(indices: list[int]) -> dict[str, Any]:
         return _summarise(gt, m, indices)
@@ -180,6 +185,23 @@ def evaluate_detector(
     return _nan_to_none(report)
 
 
+def _image_reader(palette: str) -> Callable[[Path], np.ndarray | None]:
+    """8-bit white-hot levels of an image file (None: unreadable)."""
+    if palette == WHITE_HOT:
+        return lambda path: cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    decoder = PaletteDecoder(palette)
+
+    def read(path: Path) -> np.ndarray | None:
+        if not path.is_file():
+            return None
+        image = read_image(path, decoder)
+        if image.dtype != np.uint8:
+            raise InputError(path, "a 16-bit image: the detector evaluation reads 8-bit frames")
+        return image
+
+    return read
+
+
 def _match_images(
     detector: Detector,
     images_dir: Path,
@@ -187,13 +209,14 @@ def _match_images(
     images: tuple[GroundTruthImage, ...],
     to_category: dict[int, int],
     progress: Callable[[int, int], None] | None,
+    read: Callable[[Path], np.ndarray | None],
 ) -> _Matches:
     """Detect on each image (its camera from the HIT-UAV file name where it has one) and match per category."""
     categories = sorted(gt.categories)
     m = _Matches({c: [] for c in categories}, {c: [] for c in categories}, {"daylight": {}, "altitude": {}})
     for i, gti in enumerate(images):
         path = images_dir / gti.file_name
-        image8 = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        image8 = read(path)
         if image8 is None:
             raise InputError(path, "cannot read image named in the annotations")
         meta = parse_hituav_name(gti.file_name)

@@ -19,6 +19,7 @@ from analyzer.errors import ConfigError, VideoError
 from analyzer.params import Params, param
 from analyzer.records import Frame, Intrinsics, PoseSeries
 from analyzer.registry import Registry
+from analyzer.sources.palette import PALETTE_DOC, WHITE_HOT, PaletteDecoder, check_palette
 
 __all__ = ["SOURCES", "FrameSource", "SourceOpener", "SourceParams", "frames_between", "open_source", "source_kind"]
 
@@ -60,7 +61,8 @@ class SourceParams(Params):
     """``[source]`` keys (docs/formats.md). ``fps``: frame rate of an image folder without a sidecar;
     ``times``: sidecar CSV of an image folder (relative to the folder); ``image_topic``/``camera_info_topic``:
     bag topics; ``temperature_gain``/``temperature_offset_c``: linear radiometric calibration of raw counts,
-    ``t_c = gain * counts + offset`` (gain 0 = none)."""
+    ``t_c = gain * counts + offset`` (gain 0 = none); ``palette``: how the pixels encode temperature
+    (:mod:`analyzer.sources.palette`)."""
 
     fps: float = param(0.0, lo=0.0, doc="frame rate of an image folder without a sidecar (0: none)")
     times: str = param("", doc="sidecar CSV of an image folder (relative to the folder)")
@@ -68,6 +70,10 @@ class SourceParams(Params):
     camera_info_topic: str = param("", doc="bag CameraInfo topic (empty: the one beside the image topic)")
     temperature_gain: float = param(0.0, lo=0.0, doc="degrees Celsius per raw count (0: no calibration)")
     temperature_offset_c: float = param(0.0, doc="degrees Celsius at raw count 0")
+    palette: str = param(WHITE_HOT, doc=PALETTE_DOC)
+
+    def check(self, key: str) -> None:
+        check_palette(self.palette, f"{key}.palette")
 
     @property
     def temperature_c(self) -> tuple[float, float] | None:
@@ -83,7 +89,9 @@ def open_source(
     path = Path(path)
     if not path.exists():
         raise VideoError(path, "cannot be opened as video (file not found)")
+    palette = PaletteDecoder(cfg.palette, f"{key}.palette")
     source = SOURCES.get(source_kind(path, cfg), key)(path, cfg, key)
+    source.palette = palette
     if cfg.temperature_c is not None or source.temperature_c is None:  # the user's calibration wins
         source.temperature_c = cfg.temperature_c
     if cfg.temperature_c is not None and source.bit_depth != 16:
@@ -166,7 +174,7 @@ def frames_between(source: FrameSource, first: int, last: int) -> Iterator[Frame
         from analyzer.sources.images import read_image
 
         for index in range(max(0, first), min(last, len(files) - 1) + 1):
-            yield Frame(index, int(times[index]), read_image(files[index]))
+            yield Frame(index, int(times[index]), read_image(files[index], source.levels))
         return
     for frame in source:
         if frame.index > last:

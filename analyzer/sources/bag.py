@@ -17,6 +17,7 @@ import numpy as np
 from analyzer.errors import TelemetryError, VideoError
 from analyzer.records import Frame, Intrinsics, PoseSeries
 from analyzer.sources.base import SourceBase
+from analyzer.sources.palette import Levels, plain_gray
 from analyzer.telemetry.bag import (
     IMAGE_TYPES,
     find_topic,
@@ -35,12 +36,7 @@ log = logging.getLogger(__name__)
 BAG_SUFFIXES = frozenset({".bag", ".mcap", ".db3"})
 _GRAY8 = frozenset({"mono8", "8uc1"})
 _GRAY16 = frozenset({"mono16", "16uc1"})
-_COLOUR = {
-    "bgr8": "COLOR_BGR2GRAY",
-    "rgb8": "COLOR_RGB2GRAY",
-    "bgra8": "COLOR_BGRA2GRAY",
-    "rgba8": "COLOR_RGBA2GRAY",
-}
+_COLOUR = frozenset({"bgr8", "rgb8", "bgra8", "rgba8"})
 
 
 def is_bag(path: Path) -> bool:
@@ -48,17 +44,16 @@ def is_bag(path: Path) -> bool:
     return path.suffix.lower() in BAG_SUFFIXES or (path.is_dir() and (path / "metadata.yaml").is_file())
 
 
-def decode_image(msg: Any, msgtype: str, where: str) -> np.ndarray:
-    """One image message -> ``(H, W)`` uint8/uint16."""
+def decode_image(msg: Any, msgtype: str, where: str, levels: Levels = plain_gray) -> np.ndarray:
+    """One image message -> ``(H, W)`` uint8/uint16 white-hot levels (``levels``: the source's palette; colour
+    encodings reach it as BGR(A))."""
     import cv2
 
     if msgtype == "sensor_msgs/msg/CompressedImage":
         image = cv2.imdecode(np.asarray(msg.data, np.uint8), cv2.IMREAD_UNCHANGED)
         if image is None:
             raise VideoError(where, f"compressed image ({msg.format}) cannot be decoded")
-        if image.ndim == 3:
-            image = cv2.cvtColor(image, cv2.COLOR_BGRA2GRAY if image.shape[2] == 4 else cv2.COLOR_BGR2GRAY)
-        return image
+        return levels(image, where)
     encoding = str(msg.encoding).lower()
     h, w, step = int(msg.height), int(msg.width), int(msg.step)
     data = np.asarray(msg.data, np.uint8)
@@ -66,14 +61,16 @@ def decode_image(msg: Any, msgtype: str, where: str) -> np.ndarray:
         raise VideoError(where, f"image data has {data.size} bytes, {h} rows of {step} need {h * step}")
     rows = data[: h * step].reshape(h, step)
     if encoding in _GRAY8:
-        return np.ascontiguousarray(rows[:, :w])
+        return levels(np.ascontiguousarray(rows[:, :w]), where)
     if encoding in _GRAY16:
         dtype = np.dtype(">u2" if msg.is_bigendian else "<u2")
-        return rows[:, : 2 * w].copy().view(dtype).astype(np.uint16)
+        return levels(rows[:, : 2 * w].copy().view(dtype).astype(np.uint16), where)
     if encoding in _COLOUR:
         channels = 4 if encoding.endswith("a8") else 3
         pixels = np.ascontiguousarray(rows[:, : channels * w]).reshape(h, w, channels)
-        return cv2.cvtColor(pixels, getattr(cv2, _COLOUR[encoding]))
+        if encoding.startswith("rgb"):
+            pixels = pixels[:, :, 2::-1]  # RGB(A) -> BGR
+        return levels(pixels, where)
     raise VideoError(where, f"unsupported image encoding {msg.encoding!r} (mono8, mono16, bgr8, rgb8 …)")
 
 
@@ -147,7 +144,7 @@ class BagSource(SourceBase):
             for index, (_record_ns, msg) in enumerate(messages(reader, self.path, conn)):
                 if index >= len(self._times):
                     break
-                image = decode_image(msg, self._msgtype, f"{where}#{index}")
+                image = decode_image(msg, self._msgtype, f"{where}#{index}", self.levels)
                 if image.shape != (self.height, self.width):
                     raise VideoError(
                         f"{where}#{index}",

@@ -11,6 +11,7 @@ from typing import Self
 import numpy as np
 
 from analyzer.records import Frame, Intrinsics, PoseSeries
+from analyzer.sources.palette import PaletteDecoder
 
 
 class SourceBase:
@@ -18,7 +19,8 @@ class SourceBase:
 
     Sources that open a file per pass keep nothing open and need not override :meth:`close`.
     Capabilities a source has override the class defaults below in ``__init__`` (or, for
-    ``temperature_c``, :func:`analyzer.sources.open_source` sets it from the ``[source]`` table).
+    ``temperature_c`` and ``palette``, :func:`analyzer.sources.open_source` sets them from the ``[source]``
+    table). Every decoded image goes through :meth:`levels` (palette -> white-hot levels).
     """
 
     _times: np.ndarray | None
@@ -26,6 +28,13 @@ class SourceBase:
     intrinsics: Intrinsics | None = None  # calibration carried by the input (bag CameraInfo)
     temperature_c: tuple[float, float] | None = None  # (gain, offset): raw counts -> degrees Celsius
     files: list[Path] | None = None  # one file per frame (image folders, stills), in frame order
+    palette: PaletteDecoder | None = None  # how the pixels encode temperature (None: white-hot)
+
+    def levels(self, image: np.ndarray, where: object) -> np.ndarray:
+        """A decoded image (gray, or BGR(A) as decoded) as white-hot levels ``(H, W)``."""
+        if self.palette is None:
+            self.palette = PaletteDecoder()
+        return self.palette(image, where)
 
     def __enter__(self) -> Self:
         return self

@@ -18,6 +18,7 @@ import numpy as np
 from analyzer.errors import VideoError
 from analyzer.records import Frame
 from analyzer.sources.base import SourceBase
+from analyzer.sources.palette import Levels, plain_gray
 from analyzer.sources.video import fps_times_ns
 
 log = logging.getLogger(__name__)
@@ -35,8 +36,9 @@ def list_images(folder: Path) -> list[Path]:
     return sorted(files, key=lambda p: natural_key(p.name))
 
 
-def read_image(path: Path) -> np.ndarray:
-    """``(H, W)`` uint8 or uint16; colour is converted to gray. VideoError when it cannot be decoded."""
+def read_image(path: Path, levels: Levels = plain_gray) -> np.ndarray:
+    """``(H, W)`` uint8 or uint16 white-hot levels: ``levels`` turns the decoded image (gray or BGR(A)) into
+    them (default: colour by luminance). VideoError when it cannot be decoded."""
     import cv2
 
     data = np.fromfile(str(path), np.uint8) if path.is_file() else None
@@ -45,10 +47,7 @@ def read_image(path: Path) -> np.ndarray:
         raise VideoError(path, "cannot be decoded as an image")
     if image.dtype not in (np.uint8, np.uint16):
         raise VideoError(path, f"unsupported pixel type {image.dtype} (expected 8- or 16-bit)")
-    if image.ndim == 3:
-        code = cv2.COLOR_BGRA2GRAY if image.shape[2] == 4 else cv2.COLOR_BGR2GRAY
-        image = cv2.cvtColor(image, code)
-    return image
+    return levels(image, path)
 
 
 def read_sidecar_times(sidecar: Path, files: list[Path]) -> np.ndarray:
@@ -112,7 +111,7 @@ class ImageSequenceSource(SourceBase):
 
     def __iter__(self) -> Iterator[Frame]:
         for index, path in enumerate(self.files):
-            image = read_image(path)
+            image = read_image(path, self.levels)
             if image.shape != (self.height, self.width) or image.dtype != self._dtype:
                 raise VideoError(
                     path,

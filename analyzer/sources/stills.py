@@ -253,7 +253,7 @@ class StillsSource(SourceBase):
     def _image(self, path: Path) -> np.ndarray:
         """One still's frame: its radiometric counts (R-JPEG sources), else its 8-bit image in gray."""
         if not self.radiometric:
-            return read_image(path)
+            return read_image(path, self.levels)
         counts = read_radiometric(path.read_bytes(), str(path))
         if counts is None:
             raise VideoError(path, "no R-JPEG radiometric payload (APP3), the first still has one")

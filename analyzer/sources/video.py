@@ -8,7 +8,8 @@ are ``round(index * 1e9 / fps)`` with the container's exact float fps.
 
 Pixels: 16-bit gray streams (FFV1 ``gray16le`` …, recognised by ``CAP_PROP_CODEC_PIXEL_FORMAT``) are
 returned as decoded, uint16 ``(H, W)``, through ``CAP_PROP_CONVERT_RGB = 0``; everything else is decoded to
-BGR and converted to 8-bit gray with ``cv2.cvtColor`` (for a gray stream this returns its values exactly).
+BGR and turned into 8-bit white-hot levels by the source's palette (``[source] palette``,
+:mod:`analyzer.sources.palette`; white-hot: ``cv2.cvtColor`` to gray, which returns a gray stream's values exactly).
 """
 
 from __future__ import annotations
@@ -203,8 +204,7 @@ class VideoSource(SourceBase):
         self._cap = cap = _capture(self.path, raw=self._raw16)
         grab, retrieve, get, pos_msec = cap.grab, cap.retrieve, cap.get, cv2.CAP_PROP_POS_MSEC
         n = len(times)
-        to_gray = cv2.cvtColor
-        bgr2gray = cv2.COLOR_BGR2GRAY
+        levels, path = self.levels, self.path
         check_time = self._container_times
         index = decoded = 0
         try:
@@ -220,9 +220,7 @@ class VideoSource(SourceBase):
                     ok, image = retrieve()
                     if not ok:  # as read() = grab() + retrieve() ends the stream
                         break
-                    if image.ndim == 3:
-                        image = to_gray(image, bgr2gray)
-                    yield Frame(index, int(times[index]), image)
+                    yield Frame(index, int(times[index]), levels(image, path))
                 index += 1
         finally:
             self.close()
