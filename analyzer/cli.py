@@ -19,10 +19,22 @@ from analyzer.errors import AnalyzerError, ConfigError, UsageError
 
 log = logging.getLogger("analyzer")
 
+PALETTE_HELP = (
+    "how the frames encode temperature: white-hot (default), black-hot, an OpenCV colour map (inferno, jet, "
+    "turbo …) or the path of a colour-bar image; overrides [source] palette"
+)
+
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line (argparse would print the usage block first), exit 2
         raise UsageError(f"{message} (see: {self.prog} --help)")
+
+
+def _checked_palette(spec: str) -> str:
+    from analyzer.sources.palette import check_palette
+
+    check_palette(spec, "--palette")
+    return spec
 
 
 def _positive_int(text: str) -> int:
@@ -72,6 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--time-offset", type=_time_offset, default=None,
         help="seconds to add to log times, within ±1 day (overrides config)",
     )
+    r.add_argument("--palette", default=None, help=PALETTE_HELP)
     r.add_argument(
         "--force", action="store_true", help="replace an existing output directory of a previous run"
     )
@@ -105,6 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--images", type=Path, required=True)
     d.add_argument("--annotations", type=Path, required=True, help="HIT-UAV or COCO JSON")
     d.add_argument("--pipeline", default=None)
+    d.add_argument("--palette", default=None, help=PALETTE_HELP)
     d.add_argument("--limit", type=int, default=None, help="only the first N images")
     d.add_argument("--out", type=Path, default=None, help="also write the report as JSON here")
 
@@ -188,6 +202,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     overrides: dict[str, dict[str, Any]] = {}
     if args.time_offset is not None:
         overrides["telemetry"] = {"time_offset_s": args.time_offset}
+    if args.palette is not None:
+        overrides["source"] = {"palette": _checked_palette(args.palette)}
     if args.calibration is not None:
         from analyzer.cameras import CALIBRATION_PREFIX
 
@@ -285,7 +301,8 @@ def cmd_evaluate_detector(args: argparse.Namespace) -> int:
     from analyzer.detect.registry import build_detector
     from analyzer.evaluation.detector_eval import evaluate_detector, format_detector_table
 
-    cfg = load_pipeline(args.pipeline)
+    palette = None if args.palette is None else {"source": {"palette": _checked_palette(args.palette)}}
+    cfg = load_pipeline(args.pipeline, palette)
     detector = build_detector(cfg.params("detect"))
     palette = cfg.params("source").palette
     report = evaluate_detector(detector, args.images, args.annotations, limit=args.limit, palette=palette)

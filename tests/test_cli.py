@@ -314,3 +314,44 @@ def test_an_os_error_below_is_one_line_naming_the_file(
     monkeypatch.setitem(cli.COMMANDS, "cameras", full_disk)
     assert main(["cameras"]) == 1
     assert _one_error_line(capsys) == "ERROR: /mnt/usb/out/tracks.parquet: No space left on device"
+
+
+def test_a_black_hot_recording_with_palette_gives_the_white_hot_result(
+    sortie: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The same frames written white-hot and black-hot (lossless FFV1): `--palette black-hot` reproduces the
+    white-hot run's candidates exactly; read as they are, the black-hot frames give other candidates."""
+    import cv2
+    import pandas as pd
+
+    cap = cv2.VideoCapture(str(sortie / "sortie.mp4"))
+    fps = cap.get(cv2.CAP_PROP_FPS)
+    writers = {}
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+        for name, image in (("white", gray), ("black", 255 - gray)):
+            if name not in writers:
+                fourcc = cv2.VideoWriter_fourcc(*"FFV1")
+                path = str(tmp_path / f"{name}.mkv")
+                writers[name] = cv2.VideoWriter(path, cv2.CAP_FFMPEG, fourcc, fps, gray.shape[::-1], False)
+                shutil.copy(sortie / "sortie.SRT", tmp_path / f"{name}.SRT")
+            writers[name].write(image)
+    for writer in writers.values():
+        writer.release()
+
+    def candidates(name: str, *extra: str) -> pd.DataFrame:
+        out = tmp_path / f"run-{name}-{len(extra)}"
+        assert main(["-q", "run", str(tmp_path / f"{name}.mkv"), "--out", str(out), *extra]) == 0
+        return pd.read_csv(out / "candidates.csv")[["lat_deg", "lon_deg", "score"]]
+
+    white = candidates("white")
+    assert len(white) > 0
+    pd.testing.assert_frame_equal(candidates("black", "--palette", "black-hot"), white)
+    as_is = candidates("black")
+    assert len(as_is) != len(white) or not as_is.equals(white)
+    assert main(["run", str(tmp_path / "white.mkv"), "--out", str(tmp_path / "o"), "--palette", "jet"]) == 1
+    assert "frames are gray" in _one_error_line(capsys)
+    assert not (tmp_path / "o").exists()

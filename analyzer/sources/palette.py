@@ -186,6 +186,8 @@ class PaletteDecoder:
         cell = _cells(bgr)
         if not self._checked:
             self._checked = True
+            if not carries_colour(bgr):  # gray stored as BGR (every video decodes to BGR)
+                raise InputError(where, f"frames are gray, but [source] palette = {self.spec!r} is a colour palette")
             off = off_palette_share(bgr, self.colours)
             if off > OFF_PALETTE_SHARE:
                 log.warning(
