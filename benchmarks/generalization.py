@@ -75,6 +75,9 @@ GROUND_CLUTTER = (("meadow", "sparse"), ("textured", "sparse"), ("textured", "de
 # drawn from HIT-UAV's day frames (person contrast median 50 levels against 89 over all frames; rougher ground).
 # The first 24 draw from all frames (70 % night). Added after the first 24 were fitted on; their seeds unchanged.
 DAY_GROUND_CLUTTER = ("textured", "sparse")
+# Textured ground varies around the persons as much as HIT-UAV's does (local SNR, docs/simulator.md) since
+# 2026-12-22 (session 13); every figure before came from sorties without it (``--surround-texture-gain 0``).
+SURROUND_TEXTURE_GAIN = 1.0
 
 
 @dataclass(frozen=True)
@@ -102,8 +105,11 @@ def seed_of(split: str, index: int) -> int:
     return (FIT_SEED_BASE if split == "fit" else TEST_SEED_BASE) + index
 
 
-def simulation_params(cell: Cell, split: str, index: int, duration_s: float) -> Any:
-    """The sortie of ``cell`` in ``split``: the cell's factors, and the seed's own HFOV and scene."""
+def simulation_params(
+    cell: Cell, split: str, index: int, duration_s: float, surround: float = SURROUND_TEXTURE_GAIN
+) -> Any:
+    """The sortie of ``cell`` in ``split``: the cell's factors, and the seed's own HFOV and scene; textured
+    ground with ``surround`` x HIT-UAV's variability around persons (``SimulationParams.surround_texture_gain``)."""
     from analyzer.simulate import SimulationParams
 
     seed = seed_of(split, index)
@@ -119,6 +125,8 @@ def simulation_params(cell: Cell, split: str, index: int, duration_s: float) -> 
         **CLUTTER[cell.clutter],
         "daylight": cell.daylight,
     }
+    if cell.ground == "textured":
+        changes["surround_texture_gain"] = surround
     if cell.view == "oblique" and hfov > 50:  # keep the top image row off the horizon (simulator's limit)
         changes["gimbal_pitch_max_deg"] = -55.0
     return SimulationParams().replace(**changes)
@@ -192,7 +200,7 @@ def run_split(args: argparse.Namespace, split: str, pipelines: list[str]) -> pd.
     for index, cell in enumerate(grid()):
         if args.cells and index not in args.cells:
             continue
-        params = simulation_params(cell, split, index, args.duration)
+        params = simulation_params(cell, split, index, args.duration, args.surround_texture_gain)
         mission = render(args.out / "missions" / split / cell.name, params)
         for pipeline in pipelines:
             tag = Path(pipeline).stem
@@ -229,6 +237,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pipelines", nargs="+", default=list(PIPELINES), help="names or TOML paths")
     ap.add_argument("--duration", type=float, default=DURATION_S, help="seconds per sortie")
     ap.add_argument("--min-visible-s", type=float, default=MIN_VISIBLE_S)
+    ap.add_argument(
+        "--surround-texture-gain", type=float, default=SURROUND_TEXTURE_GAIN,
+        help="textured ground's variability around persons, x HIT-UAV's (0: the sorties before 2026-12-22 s13)",
+    )
     ap.add_argument("--cells", type=int, nargs="*", default=[], help="only these cell indices (0..31; --list)")
     ap.add_argument("--list", action="store_true", help="print the grid and exit")
     args = ap.parse_args(argv)
@@ -237,7 +249,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.list:
         for split in ("fit", "test"):
             for i, cell in enumerate(grid()):
-                p = simulation_params(cell, split, i, args.duration)
+                p = simulation_params(cell, split, i, args.duration, args.surround_texture_gain)
                 print(i, split, cell.name, "seed", p.seed, "hfov", p.hfov_deg)
         return 0
     args.out.mkdir(parents=True, exist_ok=True)

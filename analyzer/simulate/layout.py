@@ -339,7 +339,9 @@ def build_scene(
     gsd = max(params.ground_gsd_m, math.sqrt(area_m2 / MAX_GROUND_RASTER_PX))
     ground: Raster = make_ground(rng, bounds, gsd, params.n_paths, params.ground_texture_gain)
     if params.ground_texture == "measured":
-        add_measured_texture(rng_realism, ground, params.ground_texture_gain, params.daylight)
+        add_measured_texture(
+            rng_realism, ground, params.ground_texture_gain, params.daylight, params.surround_texture_gain
+        )
     layout = _Layout(params, coverage, ground, rng, rng_realism, terrain)
     postures = [STATIC_POSTURES[i % 3] for i in rng.permutation(params.n_persons - params.n_walking)]
     for _ in range(params.n_under_canopy):

@@ -59,4 +59,6 @@ def to_distribution(key: str, uniform: np.ndarray, bin_name: str = BIN) -> np.nd
 
 PERSON_CONTRAST_KEY = "contrast_levels"
 TEXTURE_KEY = "texture_robust_std_levels.background"
+RING_STD_KEY = "ring_robust_std_levels"  # around each person, 1-2 box sizes out
+LOCAL_SNR_KEY = "local_snr"
 PERSON_SIZE_KEYS = ("person_box_px.width", "person_box_px.height")

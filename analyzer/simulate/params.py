@@ -98,6 +98,10 @@ class SimulationParams:
     ground_gsd_m: float = 0.05  # the camera's own GSD is 4.4 cm at 50 m, nadir
     ground_texture_gain: float = 1.0  # multiplies every texture amplitude of the ground (1 = the meadow)
     ground_texture: str = "meadow"  # | "measured": adds HIT-UAV's background texture at person scale
+    # "measured" ground only: how much of HIT-UAV's variability 1-2 person sizes around a person (its ring's robust
+    # std, 13 levels median against 4.5 within a person-size tile) is added at that scale; 0 = none (the
+    # simulator before 2026-12-22 and the sorties its figures came from), 1 = as measured
+    surround_texture_gain: float = 0.0
     # where warm clutter (rocks, crowns, animals) sits against the persons: 0.5 = the historic ranges; at 1 the
     # warmest rocks are as warm as the warmest persons, 1.5 far warmer; 0 cold (CLUTTER_SHIFT_PER_UNIT)
     clutter_warmth: float = 0.5
@@ -155,6 +159,7 @@ class SimulationParams:
             "vignetting_levels",
             "optics_blur_px",
             "ground_texture_gain",
+            "surround_texture_gain",
             "terrain_relief_m",
             "agc_jump_rate_hz",
             "motion_blur_px",

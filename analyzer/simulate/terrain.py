@@ -31,6 +31,8 @@ CROWN_SHADOW_CONTRAST = 6.0  # the ground under a crown is cooler
 MEASURED_PATCH_SCALE_M = 12.0  # measured texture: patches of one roughness ...
 MEASURED_GRAIN_SCALE_M = 0.25  # ... of grain this fine
 MEASURED_TILE_FACTOR = 1.0  # unit grain noise -> robust std in a person-size tile (calibrated in tests)
+MEASURED_SURROUND_SCALE_M = 1.0  # surround texture: correlated over a few person sizes (0.5-1.7 m) ...
+MEASURED_SURROUND_FACTOR = 1.5  # ... unit noise x this -> the ring's robust std (calibrated: tests/simulate/test_realism.py)
 TERRAIN_HILLS = 6
 TERRAIN_HILL_SIGMA_FRACTION = (0.15, 0.4)  # of the surveyed area's shorter side
 SUN_SHADOW_OFFSET_PER_M = (-0.35, 0.25)  # shadow displacement (east, north) per metre of crown height
@@ -126,12 +128,18 @@ def make_ground(
     return Raster(ground, e_min, n_max, gsd_m)
 
 
-def add_measured_texture(rng: np.random.Generator, ground: Raster, gain: float, daylight: str = "all") -> None:
+def add_measured_texture(
+    rng: np.random.Generator, ground: Raster, gain: float, daylight: str = "all", surround_gain: float = 0.0
+) -> None:
     """Add texture at person scale whose local robust std follows HIT-UAV's background texture, in place.
 
     A smooth field over ``MEASURED_PATCH_SCALE_M`` chooses each patch's rank in the measured distribution
     (``measured.TEXTURE_KEY``, of the HIT-UAV bin ``daylight``), which scales fine noise correlated over
-    ``MEASURED_GRAIN_SCALE_M``.
+    ``MEASURED_GRAIN_SCALE_M``. With ``surround_gain`` > 0, texture correlated over ``MEASURED_SURROUND_SCALE_M``
+    (a few person sizes) is added too, its amplitude at the same rank of the measured ring std around persons
+    (``measured.RING_STD_KEY``) less the grain's share: in real frames the ground 1-2 person sizes away varies
+    about three times as much as within a person-size tile. Its noise comes from a child generator, so every
+    other draw of ``rng`` (and with it the layout and the persons) is the same with or without it.
     """
     from scipy.special import ndtr
 
@@ -139,8 +147,14 @@ def add_measured_texture(rng: np.random.Generator, ground: Raster, gain: float, 
 
     m = 1.0 / ground.gsd_m
     shape = ground.image.shape
+    surround_rng = rng.spawn(1)[0] if surround_gain > 0 else None
     ranks = ndtr(smooth_noise(rng, shape, MEASURED_PATCH_SCALE_M * m))
     sigma = measured.to_distribution(measured.TEXTURE_KEY, ranks, daylight)
+    if surround_rng is not None:
+        ring = measured.to_distribution(measured.RING_STD_KEY, ranks, daylight)
+        amplitude = np.sqrt(np.maximum(ring**2 - sigma**2, 0.0)) * np.float32(surround_gain * MEASURED_SURROUND_FACTOR)
+        ground.image[...] += amplitude * smooth_noise(surround_rng, shape, MEASURED_SURROUND_SCALE_M * m)
+        del amplitude, ring
     sigma *= np.float32(gain * MEASURED_TILE_FACTOR)
     ground.image[...] += sigma * smooth_noise(rng, shape, MEASURED_GRAIN_SCALE_M * m)
 

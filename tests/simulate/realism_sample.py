@@ -52,19 +52,21 @@ def render_frames(params: SimulationParams, every: int = 10):
 
 
 def measure(params: SimulationParams, every: int = 10) -> dict[str, object]:
-    """Person box sizes, person contrast, background texture and 'clutter hotter than persons' of a sample."""
+    """Person box sizes, person contrast (and the ring std and local SNR it implies), background texture and
+    'clutter hotter than persons' of a sample."""
     tool = load_measure_tool()
-    widths, heights, contrasts, textures, hotter, frames = [], [], [], [], [], 0
+    widths, heights, contrasts, rings, textures, hotter, frames = [], [], [], [], [], [], 0
     for image, persons, clutter in render_frames(params, every):
         if not len(persons):
             continue
         frames += 1
         objects = tool.box_mask(np.concatenate([persons, clutter]), image.shape)
         measured_contrast = tool.person_contrast(image, persons, objects)  # (contrast, ring std, peak, ...)
-        c, peak = measured_contrast[0], measured_contrast[2]
+        c, ring, peak = measured_contrast[0], measured_contrast[1], measured_contrast[2]
         widths.append(persons[:, 2] - persons[:, 0])
         heights.append(persons[:, 3] - persons[:, 1])
         contrasts.append(c[np.isfinite(c)])
+        rings.append(ring[np.isfinite(c)])
         size = float(np.median(np.maximum(widths[-1], heights[-1])))
         window = int(np.clip(round(size), tool.MIN_WINDOW_PX, tool.MAX_WINDOW_PX))
         textures.append(tool.texture(image, objects, window)[1])
@@ -78,5 +80,7 @@ def measure(params: SimulationParams, every: int = 10) -> dict[str, object]:
         "height_px": cat(heights),
         "contrast": cat(contrasts),
         "texture": cat(textures),
+        "ring_std": cat(rings),  # the robust std 1-2 box sizes around each person
+        "local_snr": cat(contrasts) / np.maximum(cat(rings), tool.NOISE_FLOOR_LEVELS),
         "clutter_hotter_fraction": float(np.mean(hotter)) if hotter else 0.0,
     }

@@ -66,6 +66,27 @@ def test_daylight_draws_the_day_frames_contrast_and_texture(measured_sample: dic
     assert measured.median(measured.PERSON_CONTRAST_KEY, "day") < measured.median(measured.PERSON_CONTRAST_KEY)
 
 
+@pytest.mark.parametrize("daylight", ["all", "day"])
+def test_surround_texture_gives_hit_uavs_local_snr(measured_sample: dict[str, object], daylight: str) -> None:
+    """Real ground varies 1-2 person sizes around a person about three times as much as within a person-size tile
+    (HIT-UAV ring std median 13 levels, tile 4.5): without the surround texture the simulator's persons stand out
+    about three times as clearly (local SNR); with it the ring, the SNR, the tile texture and the contrast all
+    sit within the factor of HIT-UAV's, by day too."""
+    base = measured_sample if daylight == "all" else None
+    if base is None:
+        base = measure(SimulationParams(**HITUAV_LIKE, **MEASURED, clutter_warmth=1.0, daylight=daylight), every=10)
+    snr_real = measured.median(measured.LOCAL_SNR_KEY, daylight)
+    assert np.median(base["local_snr"]) > 2.0 * snr_real  # the historic sample: persons far too salient
+    s = measure(
+        SimulationParams(**HITUAV_LIKE, **MEASURED, clutter_warmth=1.0, daylight=daylight, surround_texture_gain=1.0),
+        every=10,
+    )
+    assert within_factor(np.median(s["local_snr"]), snr_real)
+    assert within_factor(np.median(s["ring_std"]), measured.median(measured.RING_STD_KEY, daylight))
+    assert within_factor(np.median(s["texture"]), measured.median(measured.TEXTURE_KEY, daylight))
+    assert within_factor(np.median(s["contrast"]), measured.median(measured.PERSON_CONTRAST_KEY, daylight))
+
+
 def test_warm_clutter_beats_the_persons_only_when_asked(measured_sample: dict[str, object]) -> None:
     assert measured_sample["clutter_hotter_fraction"] >= 0.3  # clutter_warmth 1: often a warmer non-person
     historic = measure(SimulationParams(**HITUAV_LIKE), every=10)
