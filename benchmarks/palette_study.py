@@ -130,7 +130,8 @@ def summary(sorties: pd.DataFrame | None, hituav: pd.DataFrame | None) -> str:
         g = sorties.groupby(["recorded", "read"], sort=False)[["found", "eligible", "false", "flight_min"]].sum()
         lines += ["| recorded | read | persons found | false candidates (per flight minute) |", "|---|---|---|---|"]
         for (rec, read), r in g.iterrows():
-            lines.append(f"| {rec} | {read} | {r.found}/{r.eligible} | {r.false} ({r.false / r.flight_min:.1f}) |")
+            found, eligible, false = int(r.found), int(r.eligible), int(r.false)
+            lines.append(f"| {rec} | {read} | {found}/{eligible} | {false} ({false / r.flight_min:.1f}) |")
         lines.append("")
     if hituav is not None:
         lines += ["| recorded | read | HIT-UAV val Person AP50 |", "|---|---|---|"]
