@@ -251,6 +251,19 @@ def _base_tables(base: str, source: Path) -> dict[str, Any]:
     return tables
 
 
+def _palette_beside(tables: dict[str, Any], folder: Path) -> None:
+    """A pipeline file's ``[source] palette`` that names a colour-bar image by a relative path means the image
+    beside the file (as ``[rules]`` files); ``--palette`` paths stay relative to the current directory."""
+    from analyzer.sources.palette import NAMED_PALETTES
+
+    source = tables.get("source")
+    palette = source.get("palette") if isinstance(source, dict) else None
+    if isinstance(palette, str) and palette not in NAMED_PALETTES and not Path(palette).is_absolute():
+        beside = folder / palette
+        if beside.is_file():
+            tables["source"] = {**source, "palette": str(beside)}
+
+
 def load_pipeline(
     spec: str | Path | None = None, overrides: dict[str, dict[str, Any]] | None = None
 ) -> PipelineConfig:
@@ -268,6 +281,7 @@ def load_pipeline(
             tables.update(_base_tables(base, path))
         for name, value in user.items():
             tables[name] = value
+        _palette_beside(tables, path.parent)
     for name, values in (overrides or {}).items():
         merged = dict(tables.get(name, {}))
         merged.update(values)

@@ -167,3 +167,17 @@ def test_the_detector_evaluation_reads_real_frames_in_their_palette(tmp_path: Pa
         decoded = person_ap50(folder, annotations, palette)
         assert decoded == pytest.approx(white, abs=0.0 if palette == "black-hot" else 0.08), palette
         assert person_ap50(folder, annotations) < white - 0.2, palette
+
+
+def test_a_colour_bar_named_in_a_pipeline_file_is_found_beside_it(tmp_path: Path, monkeypatch) -> None:
+    from analyzer.config import load_pipeline
+
+    folder = tmp_path / "mission-config"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "ironbow-bar.png"), coloured(np.tile(np.arange(256, dtype=np.uint8), (12, 1)), "inferno"))
+    (folder / "p.toml").write_text('[pipeline]\nbase = "sar-default"\n\n[source]\npalette = "ironbow-bar.png"\n')
+    monkeypatch.chdir(tmp_path)  # not the pipeline file's folder
+    cfg = load_pipeline(folder / "p.toml")
+    assert cfg.params("source").palette == str(folder / "ironbow-bar.png")
+    levels = PaletteDecoder(cfg.params("source").palette)(coloured(ramp_image(), "inferno"), "f")
+    assert np.abs(levels.astype(int) - ramp_image()).max() <= 4
