@@ -46,17 +46,20 @@ SORTIES = [  # (seed, altitude m, gimbal pitch range, HFOV deg)
     (303, 70.0, (-90.0, -75.0), 45.0),
 ]
 MIN_RECALL = 0.8  # measured 12/14; the hot spots' 11/14 fails (issue 9's target 0.9 is not reached)
+# The same sorties with the ground around the persons as varied as HIT-UAV's (surround_texture_gain 1, since
+# 2026-12-22, session 13: local SNR as in real frames, docs/simulator.md). Measured there: sar-default 8/14,
+# sar-learned 7/14, examples/more-persons.toml 11/14. This bound guards what is measured (a drop below 7/14).
+MIN_RECALL_SURROUND = 0.5
 
 
-@pytest.fixture(scope="module")
-def outcomes(tmp_path_factory):
+def textured_outcomes(tmp_path_factory, surround: float):
     rows = []
     cfg = load_pipeline(None, {"output": {"clips": False, "thumbnails": False}})
     for seed, altitude, (pitch_lo, pitch_hi), hfov in SORTIES:
-        root = tmp_path_factory.mktemp(f"textured-{seed}")
+        root = tmp_path_factory.mktemp(f"textured-{seed}-s{surround:g}")
         params = SimulationParams().replace(
             seed=seed, altitude_m=altitude, gimbal_pitch_min_deg=pitch_lo, gimbal_pitch_max_deg=pitch_hi,
-            hfov_deg=hfov, **REALISM,
+            hfov_deg=hfov, **REALISM, surround_texture_gain=surround,
         )
         simulate_mission(root / "mission", params)
         run_mission([Sortie(root / "mission" / "sortie.mp4", root / "mission" / "sortie.SRT")], root / "run", cfg,
@@ -70,9 +73,23 @@ def outcomes(tmp_path_factory):
     return rows
 
 
+@pytest.fixture(scope="module")
+def outcomes(tmp_path_factory):
+    return textured_outcomes(tmp_path_factory, 0.0)
+
+
 def test_default_pipeline_finds_persons_on_textured_ground(outcomes):
     eligible = sum(r[1] for r in outcomes)
     found = sum(r[2] for r in outcomes)
     assert eligible >= 8, outcomes  # the sorties show enough persons for the bound to mean something
     per_sortie = f"(seed, in view, found, false) {outcomes}"
     assert found / eligible >= MIN_RECALL, f"recall {found}/{eligible}; {per_sortie}"
+
+
+def test_default_pipeline_finds_persons_on_ground_as_varied_as_real_frames(tmp_path_factory):
+    outcomes = textured_outcomes(tmp_path_factory, 1.0)
+    eligible = sum(r[1] for r in outcomes)
+    found = sum(r[2] for r in outcomes)
+    assert eligible >= 8, outcomes
+    per_sortie = f"(seed, in view, found, false) {outcomes}"
+    assert found / eligible >= MIN_RECALL_SURROUND, f"recall {found}/{eligible}; {per_sortie}"
