@@ -1,7 +1,7 @@
 """Training frames from the calibrated simulator: domain-randomised sorties -> JPEG frames + COCO person boxes.
 
     python tools/export_sim_frames.py --out /root/sim-frames --sorties 40 --seed-base 50000 [--every-s 1.0] \
-        [--daylight day]
+        [--daylight day] [--surround-texture-gain 1]
 
 Each sortie is ``analyzer.simulate.randomize.domain_randomized(seed)`` (altitude 30-120 m, pitch -45..-90, HFOV
 30-60, measured texture and person contrast, warm clutter, AGC jumps, blur, NUC drift, noise), rendered for
@@ -14,6 +14,10 @@ not annotated: they are the background a person detector must learn to reject. T
 (``truth/clutter_gt.txt``, at least ``--min-visibility`` visible) go to ``annotations/sim-hard-negatives.json``
 (``{file name: [[x0, y0, x1, y1], ...]}``): ``train_detector.py --hard-negative-weight K`` punishes a person
 score there K times as hard as on plain background. Rerunning on an existing ``--out`` reuses its sorties.
+
+``--surround-texture-gain 1`` gives measured ground HIT-UAV's variability around persons (local SNR as in real
+frames, docs/simulator.md; since 2026-12-22, session 13); the default 0 renders the frames the shipped model was
+trained on.
 
 Seeds: the generalization benchmark uses 1000+ (fit) and 2000+ (test); keep ``--seed-base`` away from both so no
 benchmark scene is ever trained on. The layout is a HIT-UAV root, so ``train_detector.py --extra ROOT:sim`` reads it.
@@ -85,6 +89,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--min-visibility", type=float, default=0.4)
     ap.add_argument("--daylight", choices=("all", "day", "night"), default="all",
                     help="HIT-UAV frames the persons' contrast and the ground texture are drawn from (day: fainter)")
+    ap.add_argument("--surround-texture-gain", type=float, default=0.0,
+                    help="measured ground's variability around persons, x HIT-UAV's (0: the shipped model's frames)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     logging.getLogger("analyzer").setLevel(logging.ERROR)
@@ -102,7 +108,9 @@ def main(argv: list[str] | None = None) -> int:
     work = args.out / "missions"
     for k in range(args.sorties):
         seed = args.seed_base + k
-        params = domain_randomized(seed).replace(duration_s=args.duration, daylight=args.daylight)
+        params = domain_randomized(seed).replace(
+            duration_s=args.duration, daylight=args.daylight, surround_texture_gain=args.surround_texture_gain
+        )
         mission = work / f"s{seed}"
         if not (mission / "mission.json").is_file():
             try:
@@ -118,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     doc = {"images": images, "annotation": annotations,
            "categories": [{"id": 0, "name": "Person"}, {"id": DONTCARE_CATEGORY, "name": "DontCare"}],
            "info": {"description": "mission-analyzer simulator, domain_randomized", "seed_base": args.seed_base,
-                    "daylight": args.daylight}}
+                    "daylight": args.daylight, "surround_texture_gain": args.surround_texture_gain}}
     (args.out / "annotations" / "sim.json").write_text(json.dumps(doc))
     (args.out / "annotations" / "sim-hard-negatives.json").write_text(json.dumps(hard_negatives))
     n_persons = sum(a["category_id"] == 0 for a in annotations)

@@ -52,8 +52,10 @@ def test_daylight_reaches_every_sortie_and_the_annotations(exporter, tmp_path, m
 
     monkeypatch.setattr(randomize, "domain_randomized",
                         lambda seed: SimulationParams(seed=seed, duration_s=2.0, fps=10.0, person_contrast="measured"))
-    args = ["--out", str(tmp_path), "--sorties", "1", "--seed-base", "60000", "--duration", "2", "--daylight", "day"]
+    args = ["--out", str(tmp_path), "--sorties", "1", "--seed-base", "60000", "--duration", "2", "--daylight", "day",
+            "--surround-texture-gain", "1"]
     assert exporter.main(args) == 0
     manifest = json.loads((tmp_path / "missions" / "s60000" / "mission.json").read_text())
-    assert manifest["params"]["daylight"] == "day"
-    assert json.loads((tmp_path / "annotations" / "sim.json").read_text())["info"]["daylight"] == "day"
+    assert manifest["params"]["daylight"] == "day" and manifest["params"]["surround_texture_gain"] == 1.0
+    info = json.loads((tmp_path / "annotations" / "sim.json").read_text())["info"]
+    assert info["daylight"] == "day" and info["surround_texture_gain"] == 1.0
