@@ -144,6 +144,7 @@ class PaletteDecoder:
         elif spec not in (WHITE_HOT, BLACK_HOT):
             self.colours = colour_bar_palette(Path(spec))
         self._checked = False
+        self._levels: np.ndarray | None = None
 
     def __call__(self, image: np.ndarray, where: object) -> np.ndarray:
         """``image``: ``(H, W)`` gray (uint8/uint16) or ``(H, W, 3|4)`` BGR(A) uint8, as decoded."""
@@ -182,7 +183,9 @@ class PaletteDecoder:
         assert self.colours is not None
         if bgr.dtype != np.uint8:
             raise InputError(where, f"frames are 16-bit colour: palette {self.spec!r} applies to 8-bit colour")
-        level = _lookup(self.colours.tobytes())[0]
+        if self._levels is None:  # the table once per source, not a cache lookup per frame
+            self._levels = _lookup(self.colours.tobytes())[0]
+        level = self._levels
         cell = _cells(bgr)
         if not self._checked:
             self._checked = True
